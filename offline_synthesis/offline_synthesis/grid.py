@@ -1,0 +1,362 @@
+"""The New England 39-bus grid as an ANDES case: stepped simulation and linearization.
+
+A :class:`GridCase` is the case data (``case/ieee39_evshield.xlsx``, see
+``case/README.md``) plus one controllable constant-power EV load at each EV
+bus and one attack load at each attacked bus.  It serves two routines:
+
+* nonlinear fixed-step simulation, advanced from Python with the EV and
+  attack set-points changed between steps (:meth:`GridCase.advance`);
+* linearization to a :class:`~offline_synthesis.linear.LinearModel`
+  (:meth:`GridCase.linearize`).
+
+Units at the interface: MW, Mvar, Hz, seconds.  ANDES works in per unit on
+the 100 MVA system base; conversions happen here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import logging
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CaseError, DimensionError
+from .linear import LinearModel
+
+#: Buses that carry a load in the New England case (MATPOWER case39 numbering).
+LOAD_BUSES = (3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39)
+#: Default attacked buses (paper, attacks 1-3).
+ATTACK_BUSES = (3, 4, 24, 29)
+#: System base, MVA.
+S_BASE_MVA = 100.0
+#: Nominal frequency, Hz.
+F_NOMINAL_HZ = 60.0
+
+DEFAULT_CASE = resources.files("offline_synthesis") / "case" / "ieee39_evshield.xlsx"
+
+
+def _quiet():
+    """Context manager silencing ANDES's prints and progress bars."""
+    return contextlib.redirect_stdout(io.StringIO())
+
+
+def case_digest(case_path: str | Path) -> str:
+    """SHA-256 (hex) of a case file's bytes; gain files record it."""
+    return hashlib.sha256(Path(case_path).read_bytes()).hexdigest()
+
+
+class GridCase:
+    """The 39-bus case with EV and attack loads, for simulation and linearization.
+
+    Parameters
+    ----------
+    case_path : path, optional
+        ANDES case file; default: the project's ``ieee39_evshield.xlsx``.
+    pss : bool
+        Keep the power system stabilizers in service (``False``: case study 1).
+    ev_buses : sequence of int, optional
+        Buses with a controllable EV load; default :data:`LOAD_BUSES`.
+    attack_buses : sequence of int
+        Buses with an attack load; default :data:`ATTACK_BUSES`.
+    step_s : float
+        Integration step of :meth:`advance`, seconds.
+
+    Notes
+    -----
+    Every EV and attack load is an extra ANDES ``PQ`` device with zero
+    initial power, converted to constant power in time-domain simulation
+    (``p2p = q2q = 1``, ``p2z = q2z = 0``, no low-voltage conversion).
+    Without that setting ANDES turns loads into constant impedances at
+    ``t = 0`` and silently ignores later changes of their power.
+    """
+
+    def __init__(self, case_path=None, *, pss: bool = True, ev_buses=None,
+                 attack_buses=ATTACK_BUSES, step_s: float = 0.01):
+        import andes
+
+        andes.config_logger(stream_level=logging.ERROR)
+        self.case_path = Path(case_path) if case_path is not None else Path(str(DEFAULT_CASE))
+        if not self.case_path.is_file():
+            raise CaseError(f"grid case not found: {self.case_path}")
+        self.pss = bool(pss)
+        self.ev_buses = tuple(int(b) for b in (LOAD_BUSES if ev_buses is None else ev_buses))
+        self.attack_buses = tuple(int(b) for b in attack_buses)
+        if not step_s > 0:
+            raise CaseError(f"step_s must be positive, got {step_s}")
+        self.step_s = float(step_s)
+
+        with _quiet():
+            ss = andes.load(str(self.case_path), setup=False, no_output=True,
+                            default_config=True)
+        bus_ids = set(int(b) for b in ss.Bus.idx.v)
+        for name, buses in (("ev_buses", self.ev_buses), ("attack_buses", self.attack_buses)):
+            unknown = sorted(set(buses) - bus_ids)
+            if unknown:
+                raise CaseError(f"{name}: no such bus in the case: {unknown}")
+            if len(set(buses)) != len(buses):
+                raise CaseError(f"{name}: repeated bus in {list(buses)}")
+        for bus in self.ev_buses:
+            ss.add("PQ", dict(idx=f"EV_{bus}", name=f"EV_{bus}", bus=bus, p0=0.0, q0=0.0))
+        for bus in self.attack_buses:
+            ss.add("PQ", dict(idx=f"ATK_{bus}", name=f"ATK_{bus}", bus=bus, p0=0.0, q0=0.0))
+        ss.PQ.config.p2p = 1.0
+        ss.PQ.config.p2i = 0.0
+        ss.PQ.config.p2z = 0.0
+        ss.PQ.config.q2q = 1.0
+        ss.PQ.config.q2i = 0.0
+        ss.PQ.config.q2z = 0.0
+        ss.PQ.config.pq2z = 0
+        ss.TDS.config.no_tqdm = 1
+        ss.TDS.config.save_every = 0
+        ss.TDS.config.criteria = 0
+        if not self.pss:
+            ss.IEEEST.u.v[:] = [0] * ss.IEEEST.n
+        with _quiet():
+            ss.setup()
+        self.system = ss
+
+        pq_idx = list(ss.PQ.idx.v)
+        self._ev_uid = np.array([pq_idx.index(f"EV_{b}") for b in self.ev_buses], dtype=int)
+        self._atk_uid = np.array([pq_idx.index(f"ATK_{b}") for b in self.attack_buses], dtype=int)
+        load_p = {int(b): p for b, p, i in zip(ss.PQ.bus.v, ss.PQ.p0.v, pq_idx)
+                  if not str(i).startswith(("EV_", "ATK_"))}
+        #: Base load of each EV bus, MW (0 where the bus has no load).
+        self.load_mw = np.array([load_p.get(b, 0.0) * S_BASE_MVA for b in self.ev_buses])
+        #: Generator names in output order.
+        self.gen_names = tuple(f"G{int(b)}" for b in ss.GENROU.bus.v)
+        self._initialized = False
+
+    # ------------------------------------------------------------------ set-up
+    def init(self) -> None:
+        """Solve the power flow and initialize the time-domain simulation at t = 0."""
+        ss = self.system
+        with _quiet():
+            ss.PFlow.run()
+        if not ss.PFlow.converged:
+            raise CaseError("power flow did not converge")
+        with _quiet():
+            ss.TDS.init()
+        if not ss.TDS.initialized:
+            raise CaseError("time-domain initialization failed")
+        self._ppf0 = ss.PQ.Ppf.v.copy()
+        self._qpf0 = ss.PQ.Qpf.v.copy()
+        self._omega_addr = ss.GENROU.omega.a.copy()
+        self._initialized = True
+
+    def _require_init(self):
+        if not self._initialized:
+            raise CaseError("GridCase.init() has not been called")
+
+    # ------------------------------------------------------------- simulation
+    @property
+    def t_s(self) -> float:
+        """Current simulation time, seconds."""
+        return float(self.system.dae.t)
+
+    def set_ev(self, p_mw, q_mvar) -> None:
+        """Set the EV loads (positive = more charging load).
+
+        Parameters
+        ----------
+        p_mw : (n_ev,) array_like
+            Active power of each EV load, MW, in :attr:`ev_buses` order.
+        q_mvar : (n_ev,) array_like
+            Reactive power, Mvar.
+        """
+        self._require_init()
+        p = self._vector("p_mw", p_mw, len(self.ev_buses))
+        q = self._vector("q_mvar", q_mvar, len(self.ev_buses))
+        pq = self.system.PQ
+        pq.Ppf.v[self._ev_uid] = self._ppf0[self._ev_uid] + p / S_BASE_MVA
+        pq.Qpf.v[self._ev_uid] = self._qpf0[self._ev_uid] + q / S_BASE_MVA
+
+    def set_attack(self, p_mw) -> None:
+        """Set the attack loads, MW per attacked bus (positive = more load)."""
+        self._require_init()
+        p = self._vector("p_mw", p_mw, len(self.attack_buses))
+        pq = self.system.PQ
+        pq.Ppf.v[self._atk_uid] = self._ppf0[self._atk_uid] + p / S_BASE_MVA
+
+    @staticmethod
+    def _vector(name, v, n):
+        arr = np.asarray(v, dtype=float).reshape(-1)
+        if arr.shape != (n,):
+            raise DimensionError(f"{name}: expected {n} values, found {arr.size}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: non-finite value")
+        return arr
+
+    def advance(self, t_end_s: float) -> None:
+        """Integrate the nonlinear DAE from :attr:`t_s` to ``t_end_s``.
+
+        Fixed steps of :attr:`step_s` (the last one shortened to land on
+        ``t_end_s`` exactly); a step that does not converge is retried at
+        half size, down to 1/64 of it.
+
+        Raises
+        ------
+        CaseError
+            If the integration fails.
+        """
+        self._require_init()
+        ss = self.system
+        tds, dae = ss.TDS, ss.dae
+        models = ss.exist.pflow_tds
+        while t_end_s - dae.t > 1e-9:
+            h = min(self.step_s, t_end_s - dae.t)
+            for _ in range(7):
+                tds.h = h
+                dae.t += h
+                if tds.itm_step():
+                    break
+                dae.t -= h
+                h *= 0.5
+                dae.x[:] = tds.x0
+                dae.y[:] = tds.y0
+                ss.vars_to_models()
+            else:
+                raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
+            ss.b_update(models)
+            tds.do_switch()
+
+    def freq_hz(self) -> np.ndarray:
+        """Generator rotor frequencies, Hz, shape (10,), in :attr:`gen_names` order."""
+        self._require_init()
+        return self.system.dae.x[self._omega_addr] * F_NOMINAL_HZ
+
+    # ---------------------------------------------------------- linearization
+    def linearize(self) -> LinearModel:
+        """Linearize at the initialized operating point.
+
+        Returns
+        -------
+        LinearModel
+            ``x' = A x + B u + Bd w``, ``y = C x`` with ``u`` = (P_EV1 MW,
+            Q_EV1 Mvar, ...), ``w`` = attack MW per attacked bus, ``y`` =
+            generator frequency deviations, Hz.  ``A`` is Hurwitz: the
+            angle-reference zero mode and states that neither move nor
+            influence anything are removed.
+
+        Notes
+        -----
+        ANDES's own state reduction (``EIG.calc_As``: zero-time-constant
+        states folded into the algebraic set, dead algebraic variables
+        eliminated, state constraints applied) is run on Jacobians augmented
+        with the inputs as constant pseudo-states, so that
+
+            [A B; 0 0] = T^-1 (f_x - f_y g_y^-1 g_x)   on (x, u),
+
+        i.e. ``B = -T^-1 f_y g_y^-1 dg/du``, with the same reduction as ``A``.
+        A unit EV/attack power enters the active (``a``) or reactive (``v``)
+        power balance of its bus with derivative ``1/S_base``.
+        """
+        self._require_init()
+        A, B_all, names = self._reduced_state_matrix()
+        n_ev = len(self.ev_buses)
+        B, Bd = B_all[:, :2 * n_ev], B_all[:, 2 * n_ev:]
+        ss = self.system
+        C = np.zeros((len(self.gen_names), A.shape[0]))
+        index = {name: i for i, name in enumerate(names)}
+        for k, xname in enumerate(ss.dae.x_name[a] for a in self._omega_addr):
+            if xname not in index:
+                raise CaseError(f"rotor speed {xname} was eliminated by the reduction")
+            C[k, index[xname]] = F_NOMINAL_HZ
+        A, B, Bd, C, names = _remove_reference_and_constant_states(A, B, Bd, C, names)
+        return LinearModel(
+            A=A, B=B, Bd=Bd, C=C, D=np.zeros((C.shape[0], B.shape[1])),
+            Dd=np.zeros((C.shape[0], Bd.shape[1])), state_names=tuple(names),
+            input_names=tuple(f"{pq}_EV{b}_{u}" for b in self.ev_buses
+                              for pq, u in (("P", "MW"), ("Q", "Mvar"))),
+            disturbance_names=tuple(f"P_ATK{b}_MW" for b in self.attack_buses),
+            output_names=tuple(f"df_{g}_Hz" for g in self.gen_names))
+
+    def _reduced_state_matrix(self):
+        """(A, B_all, state names) on ANDES's reduction, B_all = [B_ev | B_attack]."""
+        from kvxopt import matrix, sparse, spmatrix
+
+        ss = self.system
+        dae = ss.dae
+        with _quiet():
+            ss.j_update(models=ss.exist.pflow_tds)
+        # input columns: P then Q of each EV bus, then P of each attack bus
+        bus_uid = {int(b): i for i, b in enumerate(ss.Bus.idx.v)}
+        rows = []
+        for b in self.ev_buses:
+            rows += [int(ss.Bus.a.a[bus_uid[b]]), int(ss.Bus.v.a[bus_uid[b]])]
+        rows += [int(ss.Bus.a.a[bus_uid[b]]) for b in self.attack_buses]
+        n, m, k = dae.n, dae.m, len(rows)
+        gu = spmatrix([1.0 / S_BASE_MVA] * k, rows, list(range(k)), (m, k))
+        fx = sparse([[dae.fx, spmatrix([], [], [], (k, n))],
+                     [spmatrix([], [], [], (n, k)), spmatrix([], [], [], (k, k))]])
+        fy = sparse([dae.fy, spmatrix([], [], [], (k, m))])
+        gx = sparse([[dae.gx], [gu]])
+        gy = dae.gy
+        Tf = np.concatenate([np.asarray(dae.Tf, dtype=float), np.ones(k)])
+
+        eig = ss.EIG
+        eig.x_name = np.array(list(dae.x_name) + [f"u{i}" for i in range(k)])
+        eig.x_tex_name = eig.x_name.copy()
+        zs = np.where(Tf == 0)[0]
+        eig.zstate_idx = zs
+        if len(zs):
+            fx, fy, gx, gy, Tf = eig._fold_zstates(fx, fy, gx, gy, Tf)
+        eig.find_dead_algebs(gy, gx)
+        Cs = eig._extract_state_constraints(gx)
+        if len(eig.dead_algeb_idx):
+            fx, fy, gx, gy = eig._eliminate_algebs(fx, fy, gx, gy)
+        eig._regularize_dead_columns(gy)
+        As = eig._reduce(fx, fy, gx, gy, Tf, dense=True)
+        if Cs is not None:
+            As = eig._apply_state_constraints(As, Cs)
+        As = np.array(matrix(As))
+        names = [str(nm) for nm in eig.x_name]
+        if names[-k:] != [f"u{i}" for i in range(k)]:
+            raise CaseError("state reduction eliminated an input pseudo-state")
+        if np.abs(As[-k:, :]).max() > 1e-12:
+            raise CaseError("input pseudo-states are not constant after reduction")
+        return As[:-k, :-k], As[:-k, -k:], names[:-k]
+
+
+def _remove_reference_and_constant_states(A, B, Bd, C, names, tol=1e-9):
+    """Remove the angle-reference zero mode and inert states.
+
+    Inert states have a zero row in ``A`` and zero rows in ``B`` and ``Bd``
+    (constant) or a zero column in ``A`` and ``C`` (no influence).  The zero
+    mode ``A v0 = 0`` (all angles shifted together) is removed with the
+    change of variables ``z = x - v0 x_k`` for the state ``k`` carrying the
+    largest share of ``v0``, after which ``x_k`` drops out.
+    """
+    keep = np.ones(A.shape[0], dtype=bool)
+    changed = True
+    while changed:
+        changed = False
+        for i in np.where(keep)[0]:
+            row_zero = (np.abs(A[i, keep]).max() < tol and np.abs(B[i]).max() < tol
+                        and np.abs(Bd[i]).max() < tol)
+            col_zero = np.abs(A[keep, i]).max() < tol and np.abs(C[:, i]).max() < tol
+            if row_zero or col_zero:
+                keep[i] = False
+                changed = True
+    A, B, Bd, C = A[np.ix_(keep, keep)], B[keep], Bd[keep], C[:, keep]
+    names = [nm for nm, kp in zip(names, keep) if kp]
+
+    while True:
+        w, V = np.linalg.eig(A)
+        j = int(np.argmin(np.abs(w)))
+        if abs(w[j]) > 1e-6:
+            break
+        v0 = np.real(V[:, j])
+        v0 = v0 / np.abs(v0).max()
+        k = int(np.argmax(np.abs(v0)))
+        v0 = v0 / v0[k]
+        P = np.eye(A.shape[0]) - np.outer(v0, np.eye(A.shape[0])[k])
+        sel = np.arange(A.shape[0]) != k
+        A = (P @ A)[np.ix_(sel, sel)]
+        B, Bd = (P @ B)[sel], (P @ Bd)[sel]
+        C = C[:, sel]
+        names = [nm for i, nm in enumerate(names) if i != k]
+    return A, B, Bd, C, names
