@@ -44,9 +44,11 @@ def _quiet():
     return contextlib.redirect_stdout(io.StringIO())
 
 
-def case_digest(case_path: str | Path) -> str:
-    """SHA-256 (hex) of a case file's bytes; gain files record it."""
-    return hashlib.sha256(Path(case_path).read_bytes()).hexdigest()
+def case_digest(case_path: str | Path, *, pss: bool, ev_buses, attack_buses) -> str:
+    """SHA-256 (hex) of a case file's bytes and the GridCase options; gain files record it."""
+    h = hashlib.sha256(Path(case_path).read_bytes())
+    h.update(repr((bool(pss), tuple(map(int, ev_buses)), tuple(map(int, attack_buses)))).encode())
+    return h.hexdigest()
 
 
 class GridCase:
@@ -128,6 +130,9 @@ class GridCase:
         self.load_mw = np.array([load_p.get(b, 0.0) * S_BASE_MVA for b in self.ev_buses])
         #: Generator names in output order.
         self.gen_names = tuple(f"G{int(b)}" for b in ss.GENROU.bus.v)
+        #: Identity of the case file and options (hex), recorded in gain files.
+        self.case_hash = case_digest(self.case_path, pss=self.pss, ev_buses=self.ev_buses,
+                                     attack_buses=self.attack_buses)
         self._initialized = False
 
     # ------------------------------------------------------------------ set-up

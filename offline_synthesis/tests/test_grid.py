@@ -1,0 +1,137 @@
+"""GridCase: case data, stepping, linearization checked against the nonlinear simulation."""
+
+import numpy as np
+import pytest
+
+from offline_synthesis.errors import CaseError, DimensionError
+from offline_synthesis.grid import ATTACK_BUSES, LOAD_BUSES, GridCase
+from offline_synthesis.linear import c2d_zoh
+from offline_synthesis.modes import electromechanical_modes, inter_area_mode
+
+DT_S = 0.01
+
+
+@pytest.fixture(scope="module")
+def grid():
+    g = GridCase()
+    g.init()
+    return g
+
+
+@pytest.fixture(scope="module")
+def model(grid):
+    return grid.linearize()
+
+
+def simulate_linear(model, w_mw, n_steps, dt_s=DT_S):
+    """Frequency deviations (n_steps, 10) Hz for a constant attack input, ZOH."""
+    Ad, Bw = c2d_zoh(model.A, model.Bd, dt_s)
+    x = np.zeros(model.n_states)
+    y = np.empty((n_steps, model.n_outputs))
+    for k in range(n_steps):
+        x = Ad @ x + Bw @ w_mw
+        y[k] = model.C @ x
+    return y
+
+
+def test_case_loads_are_matpower(grid):
+    assert grid.ev_buses == LOAD_BUSES
+    by_bus = dict(zip(grid.ev_buses, grid.load_mw))
+    assert by_bus[3] == pytest.approx(322.0)
+    assert by_bus[4] == pytest.approx(500.0)
+    assert by_bus[24] == pytest.approx(308.6)
+    assert by_bus[29] == pytest.approx(283.5)
+    assert grid.load_mw.sum() == pytest.approx(6150.13)
+
+
+def test_model_shapes_and_stability(model):
+    assert model.B.shape == (model.n_states, 2 * len(LOAD_BUSES))
+    assert model.Bd.shape == (model.n_states, len(ATTACK_BUSES))
+    assert model.C.shape == (10, model.n_states)
+    assert np.linalg.eigvals(model.A).real.max() < 0
+    assert model.input_names[:2] == ("P_EV3_MW", "Q_EV3_Mvar")
+
+
+def test_attack_column_equals_ev_p_column(model):
+    """An attack MW at bus 4 and an EV MW at bus 4 enter the same balance equation."""
+    j_ev = model.input_names.index("P_EV4_MW")
+    j_atk = model.disturbance_names.index("P_ATK4_MW")
+    np.testing.assert_allclose(model.B[:, j_ev], model.Bd[:, j_atk], rtol=1e-12, atol=0)
+
+
+def test_linear_matches_nonlinear_50mw_step_bus4(model):
+    g = GridCase()
+    g.init()
+    f0 = g.freq_hz().copy()
+    w = np.array([0.0, 50.0, 0.0, 0.0])
+    g.set_attack(w)
+    n = int(10.0 / DT_S)
+    y_nl = np.empty((n, 10))
+    for k in range(n):
+        g.advance((k + 1) * DT_S)
+        y_nl[k] = g.freq_hz() - f0
+    y_lin = simulate_linear(model, w, n)
+    assert y_nl.min() < -0.01  # the step really moved the frequency
+    rel_rms = np.sqrt(np.mean((y_nl - y_lin) ** 2)) / np.sqrt(np.mean(y_nl ** 2))
+    assert rel_rms < 0.02
+
+
+def test_ev_load_acts_like_attack_load():
+    """+50 MW of EV load at bus 4 moves the grid like +50 MW of attack at bus 4."""
+    runs = []
+    for use_ev in (True, False):
+        g = GridCase()
+        g.init()
+        p = np.zeros(len(g.ev_buses))
+        if use_ev:
+            p[g.ev_buses.index(4)] = 50.0
+            g.set_ev(p, np.zeros_like(p))
+        else:
+            g.set_attack([0.0, 50.0, 0.0, 0.0])
+        g.advance(2.0)
+        runs.append(g.freq_hz())
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-9)
+    assert runs[0].max() < 60.0
+
+
+def test_pss_flag_changes_the_model(model):
+    g = GridCase(pss=False)
+    g.init()
+    no_pss = g.linearize()
+    assert no_pss.A.shape != model.A.shape or not np.allclose(no_pss.A, model.A)
+
+
+def test_inter_area_mode_involves_many_generators(grid, model):
+    modes = electromechanical_modes(model, grid.gen_names)
+    eigs = np.linalg.eigvals(model.A)
+    for m in modes:
+        assert np.min(np.abs(eigs - m.eigenvalue)) < 1e-8
+        assert m.damping_ratio == pytest.approx(-m.eigenvalue.real / abs(m.eigenvalue))
+    ia = inter_area_mode(modes)
+    assert ia is not None
+    assert len(ia.group_a) + len(ia.group_b) >= 5
+    assert ia.group_a and ia.group_b
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(ev_buses=(3, 99)), "no such bus"),
+    (dict(attack_buses=(3, 3)), "repeated bus"),
+    (dict(case_path="/nonexistent.xlsx"), "not found"),
+    (dict(step_s=0.0), "positive"),
+], ids=["unknown-bus", "repeated-bus", "missing-case", "zero-step"])
+def test_bad_case_arguments(kwargs, match):
+    with pytest.raises(CaseError, match=match):
+        GridCase(**kwargs)
+
+
+def test_bad_setpoints(grid):
+    with pytest.raises(DimensionError, match="expected 4"):
+        grid.set_attack([1.0, 2.0])
+    with pytest.raises(ValueError, match="non-finite"):
+        grid.set_attack([np.nan, 0, 0, 0])
+
+
+def test_advance_requires_init():
+    g = GridCase()
+    with pytest.raises(CaseError, match="init"):
+        g.advance(0.1)
