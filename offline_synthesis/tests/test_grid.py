@@ -135,3 +135,10 @@ def test_advance_requires_init():
     g = GridCase()
     with pytest.raises(CaseError, match="init"):
         g.advance(0.1)
+
+
+def test_topic_contract_uses_the_case_loads(grid):
+    """The ROS side's copy of the bus loads (no ANDES import there) matches the case."""
+    contract = pytest.importorskip("evshield.contract")
+    assert contract.EV_BUSES == grid.ev_buses
+    np.testing.assert_allclose([contract.NE39_LOAD_MW[b] for b in grid.ev_buses], grid.load_mw)

@@ -1,0 +1,1 @@
+"""Load-altering attacker: static step attack answering each PMU frame."""

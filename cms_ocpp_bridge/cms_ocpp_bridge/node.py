@@ -1,0 +1,98 @@
+"""cms_ocpp_bridge node: defender command in, OCPP 2.1 requests built, applied set-points out.
+
+Thin shell over :mod:`cms_ocpp_bridge.core`.  The applied set-points answer
+the command's frame (frame_id ``seq:frame_stamp_ns``) and carry per-channel
+effect times (frame stamp + communication delay).
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread: the per-frame matrices are small, and on a 2-core machine extra BLAS threads
+# compete with the other nodes of the lock-step chain (measured: ANDES step 4.2 -> 3.2 ms/frame).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np
+from evshield import contract as ct
+from rclpy.node import Node
+
+from evshield import rosnode as ru
+from .core import CmsBridge, CmsConfig, CmsError, default_clusters
+
+
+class CmsBridgeNode(Node):
+
+    def __init__(self):
+        super().__init__(ct.NODE_NAMES["cms_ocpp_bridge"], **ru.NODE_OPTIONS)
+        d = lambda *a: ru.declare(self, *a)  # noqa: E731
+        ev_buses = d("ev_buses", list(ct.EV_BUSES), "EV buses (channel order)")
+        clusters = d("clusters_per_bus", [4], "EVCS clusters per bus: one value for all, or one per bus")
+        capacity_mw = d("ev_capacity_mw", [], "EV capacity per bus, MW ([] = ev_fleet_mw by load)")
+        capacity_mvar = d("ev_capacity_mvar", [], "reactive capacity per bus, Mvar ([] = same as MW)")
+        fleet_mw = d("ev_fleet_mw", ct.EV_FLEET_MW, "total EV fleet for the default capacity, MW")
+        delay_mode = d("delay_mode", "fixed", "'fixed' or 'gaussian'")
+        delay_s = d("delay_s", 0.0, "fixed communication delay, s")
+        delay_mean_s = d("delay_mean_s", 0.005, "Gaussian delay mean, s")
+        delay_std_s = d("delay_std_s", 0.0025, "Gaussian delay standard deviation, s")
+        delay_max_s = d("delay_max_s", 0.01, "Gaussian delay truncated to [0, delay_max_s], s")
+        delay_per = d("delay_per", "bus", "'bus' (P and Q together) or 'channel'")
+        uncertainty = d("uncertainty", 0.0, "multiplicative uncertainty half-width (0.05 = +/-5 %)")
+        per_frame = d("uncertainty_per_frame", True, "redraw the uncertainty every frame (else once)")
+        cap_mw = d("resource_cap_mw", 0.0, "total |P| available to the defender, MW (0 = no cap)")
+        baseline = d("baseline_p_mw", [], "set-point baseline per bus, MW ([] = 0)")
+        seed = d("seed", 0, "random seed for delays and uncertainty")
+        ocpp_mode = d("ocpp_mode", "template", "'template', 'dataclass' or 'off'")
+        validate_every = d("validate_every", 0, "schema-validate every n-th batch (0 = templates only)")
+        diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
+        n_ev = len(ev_buses)
+        cap_p = np.asarray(capacity_mw, float) if capacity_mw else ct.default_ev_capacity_mw(ev_buses, fleet_mw)
+        cap_q = np.asarray(capacity_mvar, float) if capacity_mvar else cap_p.copy()
+        config = CmsConfig(
+            capacity_p_mw=cap_p, capacity_q_mvar=cap_q, clusters_per_bus=default_clusters(n_ev, clusters),
+            delay_mode=delay_mode, delay_s=delay_s, delay_mean_s=delay_mean_s, delay_std_s=delay_std_s,
+            delay_max_s=delay_max_s, delay_per=delay_per, uncertainty=uncertainty,
+            uncertainty_per_frame=per_frame, resource_cap_mw=cap_mw,
+            baseline_p_mw=np.asarray(baseline, float) if baseline else None, seed=seed,
+            ocpp_mode=ocpp_mode, validate_every=validate_every)
+        self.core = CmsBridge(config)
+        self.names = list(ct.ev_channel_names(ev_buses))
+        self.pub = self.create_publisher(ct.msg_class(ct.EV_APPLIED), ct.EV_APPLIED.name,
+                                         ct.qos_profile(ct.EV_APPLIED))
+        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
+                                              ct.qos_profile(ct.DIAGNOSTICS))
+        self.create_subscription(ct.msg_class(ct.EV_COMMAND), ct.EV_COMMAND.name,
+                                 self.command_callback, ct.qos_profile(ct.EV_COMMAND))
+        self._msg = ct.msg_class(ct.EV_APPLIED)()
+        self._stamp_ns = 0
+        self.create_timer(diag_period_s, self.diag_callback, clock=ru.steady_clock())
+        self.get_logger().info(f"CMS: {self.core.n_clusters} clusters, delay {delay_mode}, "
+                               f"uncertainty {uncertainty:g}, OCPP {ocpp_mode}")
+
+    def command_callback(self, msg) -> None:
+        ru.trace("cms_cmd_in", -1)
+        try:
+            cmd = ct.unpack_ev_command(msg, names=False)
+            res = self.core.process(cmd.values)
+        except (ct.ContractError, CmsError) as exc:
+            self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        self._stamp_ns = cmd.stamp_ns
+        self.pub.publish(ct.pack_plant_input(cmd.seq, cmd.stamp_ns, res.applied, res.delay_s,
+                                             self.names, self._msg))
+        ru.trace("cms_applied_out", cmd.seq)
+
+    def diag_callback(self) -> None:
+        c = self.core.counters
+        st = ct.pack_status(self.get_name(), "ok", dict(vars(c), clusters=self.core.n_clusters),
+                            level=1 if c.rejected else 0)
+        self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
+
+
+def main(args=None) -> int:
+    return ru.run(CmsBridgeNode, "cms_ocpp_bridge", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

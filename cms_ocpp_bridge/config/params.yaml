@@ -1,0 +1,21 @@
+cms_ocpp_bridge:
+  ros__parameters:
+    ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
+    clusters_per_bus: [4]        # one value for all buses, or one per bus
+    # ev_capacity_mw: []           # [] = ev_fleet_mw spread by load (cluster limits)   (rcl cannot read empty lists: leave commented)
+    # ev_capacity_mvar: []   (rcl cannot read empty lists: leave commented)
+    ev_fleet_mw: 2064.0
+    delay_mode: fixed            # 'fixed' or 'gaussian'
+    delay_s: 0.0                 # fixed delay, s
+    delay_mean_s: 0.005          # Gaussian delay, truncated to [0, delay_max_s], s
+    delay_std_s: 0.0025
+    delay_max_s: 0.01
+    delay_per: bus               # 'bus' (P and Q together) or 'channel'
+    uncertainty: 0.0             # multiplicative, half-width (0.05 = +/-5 %)
+    uncertainty_per_frame: true
+    resource_cap_mw: 0.0         # total |P| available, MW (0 = no cap)
+    # baseline_p_mw: []            # set-point baseline per bus, MW ([] = 0)   (rcl cannot read empty lists: leave commented)
+    seed: 0
+    ocpp_mode: template          # 'template', 'dataclass' or 'off'
+    validate_every: 0            # schema-validate every n-th batch (0 = templates only)
+    diag_period_s: 1.0

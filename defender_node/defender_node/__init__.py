@@ -1,0 +1,1 @@
+"""EV defender: u = K x_hat with engagement threshold, saturation and safe hold/ramp fallbacks."""

@@ -1,0 +1,162 @@
+"""Small rclpy helpers shared by the EV-Shield node shells.
+
+* :func:`declare` declares a read-only parameter with a typed default and
+  returns its value coerced to that type (an integer given for a double is
+  accepted); a value of the wrong type raises :class:`ParamError` with one
+  clear line.
+* :func:`run` is the Jazzy ``main()``: SingleThreadedExecutor, clean exit on
+  SIGINT/SIGTERM, a bad parameter or configuration printed as one line and a
+  non-zero exit code, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+NODE_OPTIONS = dict(start_parameter_services=False)
+"""Node options: no parameter services (no ros2cli here; each service would be one more
+entity the Python executor scans on every wake-up, which costs latency on the lock-step path)."""
+
+
+class ParamError(ValueError):
+    """A parameter has the wrong type or value."""
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    kind = type(default)
+    if value is None:
+        return default
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+    elif kind is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif kind is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind is str:
+        if isinstance(value, str):
+            return value
+    elif kind in (list, tuple):
+        if isinstance(value, (int, float, str)) and not isinstance(value, bool):
+            value = [value]                 # a scalar given for a list
+        seq = list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else None
+        if seq is not None:
+            if hasattr(value, "tolist"):
+                seq = value.tolist()
+            elem = type(default[0]) if default else None
+            if elem is None:
+                if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in seq):
+                    return [float(v) for v in seq]
+                if all(isinstance(v, str) for v in seq):
+                    return seq
+            elif elem is float and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in seq):
+                return [float(v) for v in seq]
+            elif elem is int and all(isinstance(v, int) and not isinstance(v, bool) for v in seq):
+                return seq
+            elif elem is str and all(isinstance(v, str) for v in seq):
+                return seq
+    raise ParamError(f"parameter {name!r}: expected {_kind_name(default)}, got {value!r}")
+
+
+def _kind_name(default: Any) -> str:
+    if isinstance(default, (list, tuple)):
+        elem = type(default[0]).__name__ if default else "float"
+        return f"a list of {elem}"
+    return {bool: "a bool", int: "an integer", float: "a number", str: "a string"}[type(default)]
+
+
+def declare(node: Node, name: str, default: Any, description: str) -> Any:
+    """Declare read-only parameter ``name`` (type of ``default``) and return its value.
+
+    An empty-list default declares a list of numbers.
+    """
+    desc = ParameterDescriptor(description=description, read_only=True, dynamic_typing=True)
+    wire_default = list(default) if isinstance(default, tuple) else default
+    value = node.declare_parameter(name, wire_default, desc).value
+    return _coerce(name, value, default)
+
+
+def steady_clock() -> Clock:
+    """Wall-clock (monotonic) clock for deadlines and diagnostics, independent of use_sim_time."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def run(node_factory: Callable[[], Node], prog: str, args=None,
+        errors: tuple[type[BaseException], ...] = (ValueError, OSError),
+        keep_going: Callable[[Node], bool] | None = None) -> int:
+    """Jazzy main(): build the node, spin a SingleThreadedExecutor, shut down cleanly.
+
+    Parameters
+    ----------
+    node_factory : callable
+        Builds the node (parameters are read and validated in its constructor).
+    prog : str
+        Name in the one-line error message.
+    errors : tuple of exception types
+        Configuration errors reported as one line with exit code 2.
+    keep_going : callable, optional
+        ``keep_going(node)`` False ends the spin (exit code from ``node.exit_code``).
+    """
+    rclpy.init(args=args)
+    node = None
+    rc = 0
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if keep_going is None:
+            executor.spin()
+        else:
+            while rclpy.ok() and keep_going(node):
+                executor.spin_once(timeout_sec=0.1)
+            rc = int(getattr(node, "exit_code", 0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except errors as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+        rc = 2
+    except Exception as exc:  # rclpy parameter exceptions and the like: still one line
+        if type(exc).__module__.startswith("rclpy"):
+            print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+            rc = 2
+        else:
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        _dump_trace(prog)
+    return rc
+
+
+# --------------------------------------------------------------------------
+# latency tracing (EVSHIELD_TRACE=<dir>: each process writes <dir>/<prog>.trace at exit)
+
+import os as _os
+import time as _time
+
+_TRACE_DIR = _os.environ.get("EVSHIELD_TRACE", "")
+_trace: list[tuple[float, str, int]] = []
+
+
+def trace(tag: str, seq: int) -> None:
+    """Record (monotonic time, tag, seq) when tracing is on; a no-op otherwise."""
+    if _TRACE_DIR:
+        _trace.append((_time.monotonic(), tag, seq))
+
+
+def _dump_trace(prog: str) -> None:
+    if _TRACE_DIR and _trace:
+        with open(_os.path.join(_TRACE_DIR, f"{prog}.trace"), "w") as f:
+            for t, tag, seq in _trace:
+                f.write(f"{t:.9f} {tag} {seq}\n")

@@ -1,0 +1,25 @@
+grid_sim:
+  ros__parameters:
+    plant: andes                 # 'andes' (nonlinear GridCase) or 'linear' (full-order LinearModel, exact ZOH)
+    pss: true                    # keep the power system stabilizers (andes)
+    case_path: ""                # '' = the project's ieee39_evshield.xlsx
+    linear_model_path: ""        # LinearModel .npz for plant 'linear'
+    frame_period_s: 0.01         # PMU frame period, s
+    end_time_s: 30.0             # time of the last frame, s
+    deadline_s: 0.5              # lock-step: wall time to wait for a frame's answers, s
+    realtime: false              # pace to the wall clock instead of lock-step
+    expect_ev: true              # lock-step waits for /evshield/ev_applied
+    expect_attack: true          # lock-step waits for /evshield/attack
+    ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
+    attack_buses: [3, 4, 24, 29]
+    effect_quantum_s: 0.001      # effect times rounded up to this sub-step, s (divides frame_period_s)
+    inject_nan_seq: -1           # test hook: frame whose frequencies are NaN (-1: off)
+    inject_nan_invalid: false    # test hook: also flag that frame invalid in STAT
+    wait_for_start: true         # wait for 'start' on /evshield/run_control
+    min_subscribers: 2           # PMU subscribers required before frame 0
+    start_settle_s: 0.2          # wall time between graph ready and frame 0, s
+    start_timeout_s: 0.0         # 0 = wait forever
+    exit_on_finish: true         # exit 0 after the last frame
+    finish_linger_s: 0.5         # wall time between 'finished' and exit, s
+    status_period_s: 1.0         # sim time between run_status messages, s
+    diag_period_s: 1.0           # wall time between /diagnostics messages, s

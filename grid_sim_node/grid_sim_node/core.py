@@ -1,0 +1,416 @@
+"""Grid simulation core: a plant stepped frame by frame, inputs applied at their effect times.
+
+No ROS import.  Times are integer nanoseconds of simulation time (``*_ns``)
+unless a name says seconds (``*_s``).
+
+The core owns
+
+* a :class:`Plant` (the ANDES nonlinear case through
+  ``offline_synthesis.grid.GridCase``, or the full-order :class:`LinearPlant`
+  discretized exactly by zero-order hold),
+* two :class:`InputSchedule` objects (EV set-points, attack load): values
+  with per-channel effect times, held until replaced,
+* the frame counter, lock-step bookkeeping (which inputs answered the current
+  frame) and counters.
+
+One frame: :meth:`GridSimCore.frame` gives PMU frame ``seq`` at ``t_ns``;
+the inputs answering it are offered with :meth:`GridSimCore.offer_ev` /
+:meth:`GridSimCore.offer_attack`; :meth:`GridSimCore.step` integrates
+``[t_k, t_k+1]``, split at every effect time inside the interval.
+
+Effect times are rounded *up* to a multiple of ``effect_quantum_s`` (default
+1 ms) when offered, so an interval is split at most
+``frame_period / quantum`` times and the linear plant needs only that many
+precomputed ZOH matrices.  An input never takes effect earlier than its
+effect time; with a quantum of 1 ms it takes effect at most 1 ms late.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from evshield.contract import (ATTACK_BUSES, EV_BUSES, NOMINAL_FREQ_HZ, NS_PER_S,
+                               STAT_PMU_ERROR, PlantInput, s_to_ns)
+
+
+class GridSimError(ValueError):
+    """Bad configuration or input of the grid simulation."""
+
+
+# --------------------------------------------------------------------------
+# plants
+
+
+class Plant(Protocol):
+    """What the core needs from a plant (GridCase satisfies it through :class:`AndesPlant`)."""
+
+    gen_names: tuple[str, ...]
+    n_ev: int
+    n_attack: int
+
+    def set_inputs(self, ev: np.ndarray, attack: np.ndarray) -> None:
+        """``ev`` (2 n_ev,) MW/Mvar interleaved P, Q; ``attack`` (n_attack,) MW."""
+
+    def advance(self, t_end_ns: int) -> None:
+        """Integrate to ``t_end_ns`` holding the inputs."""
+
+    def freq_hz(self) -> np.ndarray:
+        """(n_gen,) absolute generator frequencies, Hz."""
+
+
+def _gen_name(output_name: str) -> str:
+    m = re.fullmatch(r"df_(.+)_Hz", output_name)
+    return m.group(1) if m else output_name
+
+
+class LinearPlant:
+    """Full-order LTI plant ``x' = A x + B u + Bd w``, ``f = 60 + C x + D u + Dd w``.
+
+    Stepped exactly (zero-order hold on the inputs) over sub-intervals that
+    are whole multiples of ``quantum_ns``; the ZOH matrices for 1..N quanta
+    are computed once.
+
+    Parameters
+    ----------
+    model : offline_synthesis.linear.LinearModel
+        Inputs ordered P1, Q1, ..., outputs = generator frequency deviations, Hz.
+    quantum_ns : int
+        Sub-step, ns; every ``advance`` must land on a multiple of it.
+    frame_period_ns : int
+        Longest sub-interval precomputed (longer ones are chained).
+    """
+
+    def __init__(self, model, quantum_ns: int, frame_period_ns: int):
+        from offline_synthesis.linear import c2d_zoh
+
+        if quantum_ns <= 0 or frame_period_ns % quantum_ns:
+            raise GridSimError(f"effect quantum {quantum_ns} ns must divide the frame period "
+                               f"{frame_period_ns} ns")
+        if model.n_inputs % 2:
+            raise GridSimError(f"linear model has {model.n_inputs} inputs: expected P, Q pairs")
+        self.model = model
+        self.gen_names = tuple(_gen_name(n) for n in model.output_names)
+        self.n_ev = model.n_inputs // 2
+        self.n_attack = model.Bd.shape[1]
+        self.quantum_ns = int(quantum_ns)
+        self._x = np.zeros(model.n_states)
+        self._v = np.zeros(model.n_inputs + self.n_attack)       # [u; w]
+        self._BB = np.hstack([model.B, model.Bd])
+        self._DD = np.hstack([model.D, model.Dd])
+        self._C = model.C
+        n_max = frame_period_ns // quantum_ns
+        #: ZOH pairs (Phi, Gamma) for j = 1..n_max quanta; index j - 1.
+        self._zoh = [c2d_zoh(model.A, self._BB, j * quantum_ns / NS_PER_S) for j in range(1, n_max + 1)]
+        self.t_ns = 0
+
+    def set_inputs(self, ev: np.ndarray, attack: np.ndarray) -> None:
+        self._v[:self.n_ev * 2] = ev
+        self._v[self.n_ev * 2:] = attack
+
+    def advance(self, t_end_ns: int) -> None:
+        dt = t_end_ns - self.t_ns
+        if dt < 0 or dt % self.quantum_ns:
+            raise GridSimError(f"linear plant: step {dt} ns is not a non-negative multiple "
+                               f"of the quantum {self.quantum_ns} ns")
+        n = dt // self.quantum_ns
+        n_max = len(self._zoh)
+        while n > 0:
+            j = min(n, n_max)
+            Phi, Gam = self._zoh[j - 1]
+            self._x = Phi @ self._x + Gam @ self._v
+            n -= j
+        self.t_ns = t_end_ns
+
+    def freq_hz(self) -> np.ndarray:
+        return NOMINAL_FREQ_HZ + self._C @ self._x + self._DD @ self._v
+
+
+class AndesPlant:
+    """The nonlinear ANDES case (``offline_synthesis.grid.GridCase``) behind :class:`Plant`."""
+
+    def __init__(self, case_path: str | None, pss: bool, ev_buses: Sequence[int],
+                 attack_buses: Sequence[int]):
+        try:
+            from offline_synthesis.grid import GridCase
+        except ImportError as exc:
+            raise GridSimError(f"plant 'andes' is unavailable: {exc}") from None
+        self.case = GridCase(case_path or None, pss=pss, ev_buses=list(ev_buses),
+                             attack_buses=tuple(attack_buses))
+        self.case.init()
+        self.gen_names = tuple(self.case.gen_names)
+        self.n_ev = len(ev_buses)
+        self.n_attack = len(attack_buses)
+
+    def set_inputs(self, ev: np.ndarray, attack: np.ndarray) -> None:
+        self.case.set_ev(ev[0::2], ev[1::2])
+        self.case.set_attack(attack)
+
+    def advance(self, t_end_ns: int) -> None:
+        self.case.advance(t_end_ns / NS_PER_S)
+
+    def freq_hz(self) -> np.ndarray:
+        return np.asarray(self.case.freq_hz(), dtype=float)
+
+
+# --------------------------------------------------------------------------
+# inputs with effect times
+
+
+class InputSchedule:
+    """Per-channel values that take effect at given times and hold until replaced.
+
+    Parameters
+    ----------
+    n : int
+        Number of channels.
+    quantum_ns : int
+        Effect times are rounded up to a multiple of this.
+    """
+
+    def __init__(self, n: int, quantum_ns: int):
+        self.n = n
+        self.quantum_ns = int(quantum_ns)
+        #: Values in force now, (n,).
+        self.current = np.zeros(n)
+        # pending updates: list of (effect_ns (n,) int64, values (n,), seq)
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def offer(self, effect_ns: np.ndarray, values: np.ndarray) -> None:
+        """Queue ``values`` taking effect per channel at ``effect_ns`` (rounded up)."""
+        q = self.quantum_ns
+        eff = -(-np.asarray(effect_ns, dtype=np.int64) // q) * q
+        self._pending.append((eff, np.asarray(values, dtype=float)))
+
+    def breakpoints(self, t0_ns: int, t1_ns: int) -> list[int]:
+        """Sorted distinct effect times strictly inside ``(t0_ns, t1_ns)``."""
+        if not self._pending:
+            return []
+        pts: set[int] = set()
+        for eff, _ in self._pending:
+            inside = eff[(eff > t0_ns) & (eff < t1_ns)]
+            if inside.size:
+                pts.update(inside.tolist())
+        return sorted(pts)
+
+    def apply_until(self, t_ns: int) -> int:
+        """Put in force every queued value with effect time <= ``t_ns``; return how many channels."""
+        if not self._pending:
+            return 0
+        changed = 0
+        keep = []
+        for eff, val in self._pending:           # oldest first: a later update wins
+            due = eff <= t_ns
+            if due.all():
+                self.current[:] = val
+                changed += self.n
+                continue
+            if due.any():
+                self.current[due] = val[due]
+                changed += int(due.sum())
+                eff = np.where(due, np.iinfo(np.int64).max, eff)
+                val = val.copy()
+            keep.append((eff, val))
+        # drop entries whose channels have all been applied
+        self._pending = [(e, v) for e, v in keep if (e != np.iinfo(np.int64).max).any()]
+        return changed
+
+    def clear(self) -> None:
+        self._pending.clear()
+
+
+# --------------------------------------------------------------------------
+# the core
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSimConfig:
+    """Validated configuration.
+
+    Attributes
+    ----------
+    frame_period_s : float      PMU frame period, s
+    end_time_s : float          last frame time, s
+    effect_quantum_s : float    effect-time rounding (sub-step), s; divides the frame period
+    ev_buses, attack_buses : tuple of int
+    inject_nan_seq : int        frame whose frequencies are replaced by NaN (-1: never); test hook
+    inject_nan_invalid : bool   also mark that frame invalid in STAT (else STAT says "good")
+    """
+
+    frame_period_s: float = 0.01
+    end_time_s: float = 30.0
+    effect_quantum_s: float = 0.001
+    ev_buses: tuple[int, ...] = EV_BUSES
+    attack_buses: tuple[int, ...] = ATTACK_BUSES
+    inject_nan_seq: int = -1
+    inject_nan_invalid: bool = False
+
+    def __post_init__(self):
+        if not (self.frame_period_s > 0 and np.isfinite(self.frame_period_s)):
+            raise GridSimError(f"frame_period_s must be > 0, got {self.frame_period_s}")
+        if not (self.end_time_s > 0 and np.isfinite(self.end_time_s)):
+            raise GridSimError(f"end_time_s must be > 0, got {self.end_time_s}")
+        if not self.effect_quantum_s > 0:
+            raise GridSimError(f"effect_quantum_s must be > 0, got {self.effect_quantum_s}")
+        period, quantum = s_to_ns(self.frame_period_s), s_to_ns(self.effect_quantum_s)
+        if quantum == 0 or period % quantum:
+            raise GridSimError(f"effect_quantum_s {self.effect_quantum_s} must divide "
+                               f"frame_period_s {self.frame_period_s}")
+        for name in ("ev_buses", "attack_buses"):
+            buses = tuple(int(b) for b in getattr(self, name))
+            if len(set(buses)) != len(buses) or any(b <= 0 for b in buses):
+                raise GridSimError(f"{name} must be distinct positive bus numbers, got {list(buses)}")
+            object.__setattr__(self, name, buses)
+        if not self.ev_buses:
+            raise GridSimError("ev_buses is empty")
+
+    @property
+    def frame_period_ns(self) -> int:
+        return s_to_ns(self.frame_period_s)
+
+    @property
+    def quantum_ns(self) -> int:
+        return s_to_ns(self.effect_quantum_s)
+
+    @property
+    def n_frames(self) -> int:
+        """Frames 0..n_frames-1 are published (the last at end_time_s, rounded down)."""
+        return int(s_to_ns(self.end_time_s) // self.frame_period_ns) + 1
+
+
+@dataclasses.dataclass
+class GridCounters:
+    frames: int = 0                 # PMU frames produced
+    steps: int = 0                  # plant sub-steps (segments)
+    ev_answers: int = 0             # applied set-point messages accepted
+    attack_answers: int = 0
+    late_inputs: int = 0            # inputs answering an earlier frame (after its deadline)
+    rejected_inputs: int = 0        # wrong size / NaN / future frame
+    missed_deadlines: int = 0       # frames that went on without all answers
+    nan_injected: int = 0
+
+
+class GridSimCore:
+    """Frame-by-frame plant stepping with lock-step bookkeeping.
+
+    Parameters
+    ----------
+    plant : Plant
+    config : GridSimConfig
+    """
+
+    def __init__(self, plant: Plant, config: GridSimConfig):
+        if plant.n_ev != len(config.ev_buses):
+            raise GridSimError(f"plant has {plant.n_ev} EV buses, config lists {len(config.ev_buses)}")
+        if plant.n_attack != len(config.attack_buses):
+            raise GridSimError(f"plant has {plant.n_attack} attack buses, config lists "
+                               f"{len(config.attack_buses)}")
+        self.plant = plant
+        self.config = config
+        self.gen_names = tuple(plant.gen_names)
+        self.period_ns = config.frame_period_ns
+        self.ev = InputSchedule(2 * plant.n_ev, config.quantum_ns)
+        self.attack = InputSchedule(plant.n_attack, config.quantum_ns)
+        self.counters = GridCounters()
+        #: Sequence number of the current frame (the one awaiting answers).
+        self.seq = 0
+        self._ev_answered = False
+        self._attack_answered = False
+        self._stat_good = np.zeros(len(self.gen_names), dtype=np.int64)
+        self.plant.set_inputs(self.ev.current, self.attack.current)
+
+    @property
+    def t_ns(self) -> int:
+        """Time of the current frame, sim ns."""
+        return self.seq * self.period_ns
+
+    @property
+    def done(self) -> bool:
+        """True once the last frame (at end_time_s) has been produced."""
+        return self.seq >= self.config.n_frames - 1
+
+    def frame(self) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """``(seq, t_ns, f_hz (g,), stat (g,))`` of the current frame; counts it."""
+        f = self.plant.freq_hz().astype(float, copy=True)
+        stat = self._stat_good
+        if self.seq == self.config.inject_nan_seq:
+            f[:] = np.nan
+            self.counters.nan_injected += 1
+            if self.config.inject_nan_invalid:
+                stat = np.full_like(stat, STAT_PMU_ERROR)
+        self.counters.frames += 1
+        return self.seq, self.t_ns, f, stat
+
+    # ------------------------------------------------------------- inputs
+    def _offer(self, sched: InputSchedule, inp: PlantInput) -> bool:
+        c = self.counters
+        if inp.values.shape != (sched.n,) or inp.effect_ns.shape != (sched.n,):
+            c.rejected_inputs += 1
+            return False
+        if not np.all(np.isfinite(inp.values)):
+            c.rejected_inputs += 1
+            return False
+        if inp.seq > self.seq:
+            c.rejected_inputs += 1      # answers a frame not yet published
+            return False
+        late = inp.seq < self.seq
+        if late:
+            c.late_inputs += 1
+        # nothing takes effect in the past: a late input takes effect now
+        sched.offer(np.maximum(inp.effect_ns, self.t_ns), inp.values)
+        return not late
+
+    def offer_ev(self, inp: PlantInput) -> bool:
+        """Queue applied EV set-points; True if they answer the current frame."""
+        ok = self._offer(self.ev, inp)
+        if ok:
+            self.counters.ev_answers += 1
+            self._ev_answered = True
+        return ok
+
+    def offer_attack(self, inp: PlantInput) -> bool:
+        """Queue attack load; True if it answers the current frame."""
+        ok = self._offer(self.attack, inp)
+        if ok:
+            self.counters.attack_answers += 1
+            self._attack_answered = True
+        return ok
+
+    def answered(self, need_ev: bool = True, need_attack: bool = True) -> bool:
+        """Have the required answers to the current frame arrived?"""
+        return (self._ev_answered or not need_ev) and (self._attack_answered or not need_attack)
+
+    # --------------------------------------------------------------- step
+    def step(self, complete: bool = True) -> None:
+        """Integrate the current frame interval and move to the next frame.
+
+        Parameters
+        ----------
+        complete : bool
+            False when the frame goes on without all its answers (counted as
+            a missed deadline).
+        """
+        if self.done:
+            raise GridSimError("the run is already at end_time_s")
+        if not complete:
+            self.counters.missed_deadlines += 1
+        t0 = self.t_ns
+        t1 = t0 + self.period_ns
+        pts = sorted(set(self.ev.breakpoints(t0, t1)) | set(self.attack.breakpoints(t0, t1)))
+        t = t0
+        for tb in pts + [t1]:
+            ch = self.ev.apply_until(t) + self.attack.apply_until(t)
+            if ch:
+                self.plant.set_inputs(self.ev.current, self.attack.current)
+            self.plant.advance(tb)
+            self.counters.steps += 1
+            t = tb
+        self.seq += 1
+        self._ev_answered = False
+        self._attack_answered = False
+        # inputs due exactly at the new frame time are in force for it
+        if self.ev.apply_until(t1) + self.attack.apply_until(t1):
+            self.plant.set_inputs(self.ev.current, self.attack.current)

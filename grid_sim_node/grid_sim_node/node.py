@@ -1,0 +1,266 @@
+"""grid_sim node: steps the plant, publishes /clock and PMU frames, applies EV and attack inputs.
+
+Thin shell over :mod:`grid_sim_node.core`; the lock-step protocol and the run
+start/end are described in :mod:`evshield.contract`.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread: the per-frame matrices are small, and on a 2-core machine extra BLAS threads
+# compete with the other nodes of the lock-step chain (measured: ANDES step 4.2 -> 3.2 ms/frame).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import time
+
+from evshield import contract as ct
+from rclpy.node import Node
+
+from evshield import rosnode as ru
+from .core import AndesPlant, GridSimConfig, GridSimCore, GridSimError, LinearPlant
+
+PLANTS = ("andes", "linear")
+
+
+class GridSimNode(Node):
+    """Publishes frame k, waits for its answers (or the deadline), integrates to k+1."""
+
+    def __init__(self):
+        super().__init__(ct.NODE_NAMES["grid_sim_node"], **ru.NODE_OPTIONS)
+        d = lambda *a: ru.declare(self, *a)  # noqa: E731
+        plant = d("plant", "andes", "'andes' (nonlinear GridCase) or 'linear' (full-order LinearModel)")
+        pss = d("pss", True, "keep the power system stabilizers (andes plant)")
+        case_path = d("case_path", "", "ANDES case file ('' = the project's default case)")
+        linear_model_path = d("linear_model_path", "", "LinearModel .npz for plant 'linear'")
+        frame_period_s = d("frame_period_s", ct.FRAME_PERIOD_S, "PMU frame period, s")
+        end_time_s = d("end_time_s", 30.0, "time of the last frame, s")
+        deadline_s = d("deadline_s", 0.5, "lock-step: wall time to wait for a frame's answers, s")
+        self.realtime = d("realtime", False, "pace frames to the wall clock instead of lock-step")
+        self.expect_ev = d("expect_ev", True, "lock-step waits for applied EV set-points")
+        self.expect_attack = d("expect_attack", True, "lock-step waits for the attacker's answer")
+        ev_buses = d("ev_buses", list(ct.EV_BUSES), "EV load buses (P, Q channel order)")
+        attack_buses = d("attack_buses", list(ct.ATTACK_BUSES), "attack load buses")
+        quantum_s = d("effect_quantum_s", 0.001, "effect times are rounded up to this sub-step, s")
+        inject_nan_seq = d("inject_nan_seq", -1, "test hook: frame whose frequencies are NaN (-1 off)")
+        inject_nan_invalid = d("inject_nan_invalid", False, "test hook: also flag that frame invalid in STAT")
+        self.wait_for_start = d("wait_for_start", True, "wait for 'start' on /evshield/run_control")
+        self.min_subscribers = d("min_subscribers", 2, "PMU subscribers required before starting")
+        self.start_settle_s = d("start_settle_s", 0.2, "wall time between graph ready and frame 0, s")
+        self.start_timeout_s = d("start_timeout_s", 0.0, "give up (status failed, exit 1) after this, s; 0 = never")
+        self.exit_on_finish = d("exit_on_finish", True, "exit 0 after the last frame")
+        self.finish_linger_s = d("finish_linger_s", 0.5, "wall time between 'finished' and exit, s")
+        self.status_period_s = d("status_period_s", 1.0, "sim time between run_status messages, s")
+        diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
+
+        if plant not in PLANTS:
+            raise GridSimError(f"plant must be one of {PLANTS}, got {plant!r}")
+        if not deadline_s > 0:
+            raise GridSimError(f"deadline_s must be > 0, got {deadline_s}")
+        if self.min_subscribers < 0:
+            raise GridSimError("min_subscribers must be >= 0")
+        self.deadline_s = deadline_s
+        config = GridSimConfig(frame_period_s=frame_period_s, end_time_s=end_time_s,
+                               effect_quantum_s=quantum_s, ev_buses=tuple(ev_buses),
+                               attack_buses=tuple(attack_buses), inject_nan_seq=inject_nan_seq,
+                               inject_nan_invalid=inject_nan_invalid)
+        if plant == "linear":
+            if not linear_model_path:
+                raise GridSimError("plant 'linear' needs linear_model_path")
+            from offline_synthesis.linear import LinearModel
+            model = LinearModel.load(linear_model_path)
+            p = LinearPlant(model, config.quantum_ns, config.frame_period_ns)
+        else:
+            p = AndesPlant(case_path, pss, config.ev_buses, config.attack_buses)
+        self.core = GridSimCore(p, config)
+        self.ev_names = list(ct.ev_channel_names(config.ev_buses))
+        self.gen_names = list(self.core.gen_names)
+        self.status_every = max(1, int(round(self.status_period_s / frame_period_s)))
+
+        self.pub_clock = self.create_publisher(ct.msg_class(ct.CLOCK), ct.CLOCK.name, ct.qos_profile(ct.CLOCK))
+        self.pub_pmu = self.create_publisher(ct.msg_class(ct.PMU), ct.PMU.name, ct.qos_profile(ct.PMU))
+        self.pub_status = self.create_publisher(ct.msg_class(ct.RUN_STATUS), ct.RUN_STATUS.name,
+                                                ct.qos_profile(ct.RUN_STATUS))
+        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
+                                              ct.qos_profile(ct.DIAGNOSTICS))
+        self.create_subscription(ct.msg_class(ct.EV_APPLIED), ct.EV_APPLIED.name,
+                                 self.applied_callback, ct.qos_profile(ct.EV_APPLIED))
+        self.create_subscription(ct.msg_class(ct.ATTACK), ct.ATTACK.name,
+                                 self.attack_callback, ct.qos_profile(ct.ATTACK))
+        self.create_subscription(ct.msg_class(ct.RUN_CONTROL), ct.RUN_CONTROL.name,
+                                 self.control_callback, ct.qos_profile(ct.RUN_CONTROL))
+        self._clock_msg = ct.msg_class(ct.CLOCK)()
+        self._pmu_msg = ct.msg_class(ct.PMU)()
+
+        self.state = "waiting"
+        self.exit_code = 0
+        self._start_requested = not self.wait_for_start
+        self._stop_requested = False
+        self._ready_since: float | None = None
+        self._created = time.monotonic()
+        self._frame_sent = 0.0
+        self._finished_at: float | None = None
+        self._t_first = 0.0
+        self._frame_wall_s = 0.0          # summed wall time per frame, for the overhead figure
+        self.publish_status()
+        clock = ru.steady_clock()
+        poll = min(0.02, deadline_s / 5)
+        self.create_timer(poll, self.poll_callback, clock=clock)
+        if self.realtime:
+            self.create_timer(frame_period_s, self.realtime_callback, clock=clock)
+        self.create_timer(diag_period_s, self.diag_callback, clock=clock)
+        self.get_logger().info(
+            f"plant {plant}, {len(self.gen_names)} generators, {config.n_frames} frames of "
+            f"{frame_period_s * 1e3:g} ms, {'realtime' if self.realtime else 'lock-step'}")
+
+    # ----------------------------------------------------------- callbacks
+    def applied_callback(self, msg) -> None:
+        ru.trace("grid_applied_in", self.core.seq)
+        try:
+            inp = ct.unpack_plant_input(msg, names=False)
+        except ct.ContractError as exc:
+            self.core.counters.rejected_inputs += 1
+            self.get_logger().warning(f"applied set-points rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        self.core.offer_ev(inp)
+        self._maybe_advance()
+
+    def attack_callback(self, msg) -> None:
+        ru.trace("grid_attack_in", self.core.seq)
+        try:
+            inp = ct.unpack_plant_input(msg, names=False)
+        except ct.ContractError as exc:
+            self.core.counters.rejected_inputs += 1
+            self.get_logger().warning(f"attack input rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        self.core.offer_attack(inp)
+        self._maybe_advance()
+
+    def control_callback(self, msg) -> None:
+        if msg.data == "start":
+            self._start_requested = True
+        elif msg.data == "stop":
+            self._stop_requested = True
+            if self.state == "running":
+                self.finish("stopped")
+        else:
+            self.get_logger().warning(f"unknown run_control {msg.data!r} ignored")
+
+    def poll_callback(self) -> None:
+        now = time.monotonic()
+        if self.state == "waiting":
+            if self._start_requested and self._graph_ready():
+                if self._ready_since is None:
+                    self._ready_since = now
+                elif now - self._ready_since >= self.start_settle_s:
+                    self.start()
+            else:
+                self._ready_since = None
+                if self.start_timeout_s > 0 and now - self._created > self.start_timeout_s:
+                    self.state = "failed"
+                    self.exit_code = 1
+                    self.publish_status(level=2, note="graph not ready before start_timeout_s")
+                    self.get_logger().error("graph not ready before start_timeout_s")
+                    self._finished_at = now
+        elif self.state == "running" and not self.realtime:
+            if now - self._frame_sent > self.deadline_s:
+                self.get_logger().warning(
+                    f"frame {self.core.seq}: answers missing after {self.deadline_s} s "
+                    f"(ev={'ok' if self.core.answered(True, False) else 'missing'}, "
+                    f"attack={'ok' if self.core.answered(False, True) else 'missing'})")
+                self.advance(complete=False)
+
+    def realtime_callback(self) -> None:
+        if self.state == "running":
+            self.advance(complete=self.core.answered(self.expect_ev, self.expect_attack))
+
+    def diag_callback(self) -> None:
+        counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq)
+        st = ct.pack_status(self.get_name(), self.state, counters,
+                            level=1 if self.core.counters.missed_deadlines else 0)
+        self.pub_diag.publish(ct.pack_diagnostics(self.core.t_ns, [st]))
+
+    # --------------------------------------------------------------- run
+    def _graph_ready(self) -> bool:
+        if self.pub_pmu.get_subscription_count() < self.min_subscribers:
+            return False
+        if self.expect_ev and self.count_publishers(ct.EV_APPLIED.name) < 1:
+            return False
+        if self.expect_attack and self.count_publishers(ct.ATTACK.name) < 1:
+            return False
+        return True
+
+    def start(self) -> None:
+        self.state = "running"
+        self._t_first = time.monotonic()
+        self.publish_status()
+        self.get_logger().info("run started")
+        self.publish_frame()
+
+    def _maybe_advance(self) -> None:
+        if (self.state == "running" and not self.realtime
+                and self.core.answered(self.expect_ev, self.expect_attack)):
+            self.advance(complete=True)
+
+    def advance(self, complete: bool) -> None:
+        if self.core.done:
+            if not complete:
+                self.core.counters.missed_deadlines += 1
+            self.finish("finished")
+            return
+        t0 = time.monotonic()
+        self.core.step(complete=complete)
+        self._frame_wall_s += time.monotonic() - t0
+        self.publish_frame()
+        if self.realtime and self.core.done:
+            self.finish("finished")
+
+    def publish_frame(self) -> None:
+        seq, t_ns, f_hz, stat = self.core.frame()
+        self.pub_clock.publish(ct.pack_clock(t_ns, self._clock_msg))
+        self.pub_pmu.publish(ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg))
+        ru.trace("grid_pmu_out", seq)
+        self._frame_sent = time.monotonic()
+        if seq % self.status_every == 0:
+            self.publish_status()
+
+    def finish(self, note: str) -> None:
+        if self.state != "running":
+            return
+        self.state = "finished"
+        self.publish_status(note=note)
+        self.diag_callback()
+        c = self.core.counters
+        wall = time.monotonic() - self._t_first
+        self.get_logger().info(
+            f"{note} at t = {self.core.t_ns / ct.NS_PER_S:.3f} s: {c.frames} frames in {wall:.2f} s wall "
+            f"({self.core.t_ns / ct.NS_PER_S / max(wall, 1e-9):.2f}x real time), "
+            f"{c.missed_deadlines} missed deadlines")
+        self._finished_at = time.monotonic()
+
+    def publish_status(self, level: int | None = None, note: str = "") -> None:
+        c = self.core.counters
+        wall = time.monotonic() - self._t_first if self.state != "waiting" else 0.0
+        counters = dict(seq=self.core.seq, t_s=f"{self.core.t_ns / ct.NS_PER_S:.6f}",
+                        wall_s=f"{wall:.3f}", plant_wall_s=f"{self._frame_wall_s:.3f}", **vars(c))
+        if note:
+            counters["note"] = note
+        if level is None:
+            level = 1 if c.missed_deadlines else 0
+        self.pub_status.publish(ct.pack_status(self.get_name(), self.state, counters, level=level))
+
+    def keep_going(self) -> bool:
+        if self._finished_at is None:
+            return True
+        if self.state == "finished" and not self.exit_on_finish:
+            return True
+        return time.monotonic() - self._finished_at < self.finish_linger_s
+
+
+def main(args=None) -> int:
+    return ru.run(GridSimNode, "grid_sim", args, keep_going=GridSimNode.keep_going)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
