@@ -68,6 +68,11 @@ class GridCase:
         Buses with an attack load; default :data:`ATTACK_BUSES`.
     step_s : float
         Integration step of :meth:`advance`, seconds.
+    newton_tol : float
+        Newton convergence tolerance of each step (largest increment, pu).
+        ANDES's default 1e-4 costs 2.95 iterations per step here; 1e-3 costs
+        2.5 and moves the frequencies by < 1e-5 Hz against 1e-7 under an
+        800 MW attack with +-150 MW of EV action (``test_grid.py`` checks it).
 
     Notes
     -----
@@ -79,7 +84,7 @@ class GridCase:
     """
 
     def __init__(self, case_path=None, *, pss: bool = True, ev_buses=None,
-                 attack_buses=ATTACK_BUSES, step_s: float = 0.01):
+                 attack_buses=ATTACK_BUSES, step_s: float = 0.01, newton_tol: float = 1e-3):
         import andes
 
         andes.config_logger(stream_level=logging.ERROR)
@@ -117,6 +122,7 @@ class GridCase:
         ss.TDS.config.no_tqdm = 1
         ss.TDS.config.save_every = 0
         ss.TDS.config.criteria = 0
+        ss.TDS.config.tol = float(newton_tol)
         if not self.pss:
             ss.IEEEST.u.v[:] = [0] * ss.IEEEST.n
         with _quiet():

@@ -142,3 +142,22 @@ def test_topic_contract_uses_the_case_loads(grid):
     contract = pytest.importorskip("evshield.contract")
     assert contract.EV_BUSES == grid.ev_buses
     np.testing.assert_allclose([contract.NE39_LOAD_MW[b] for b in grid.ev_buses], grid.load_mw)
+
+
+def test_newton_tolerance_does_not_move_the_frequencies():
+    """The default (loose, fast) Newton tolerance against a tight one, attack + EV action."""
+    runs = []
+    for tol in (None, 1e-7):
+        g = GridCase() if tol is None else GridCase(newton_tol=tol)
+        g.init()
+        g.set_attack([200.0] * 4)
+        y = []
+        for k in range(300):
+            p = np.zeros(len(g.ev_buses))
+            p[:4] = -150.0 * np.sin(0.05 * k)
+            g.set_ev(p, np.zeros_like(p))
+            g.advance((k + 1) * DT_S)
+            y.append(g.freq_hz())
+        runs.append(np.array(y))
+    assert np.abs(runs[1] - 60.0).max() > 0.05
+    assert np.abs(runs[0] - runs[1]).max() < 1e-5
