@@ -19,7 +19,10 @@ from typing import Sequence
 
 import numpy as np
 
-from evshield.contract import ATTACK_BUSES, NS_PER_S, s_to_ns
+from evshield.contract import ATTACK_BUSES, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
+
+from .dynamic import attack_step, design_dynamic_attack
+from .recon import chirp_mw, estimate_response, square_wave_mw
 
 
 class AttackError(ValueError):
@@ -104,8 +107,146 @@ class StaticAttack(AttackStrategy):
         return AttackAnswer(self._level(stamp_ns).copy(), np.zeros(self.n))
 
 
-STRATEGIES = {"none": NoAttack, "static": StaticAttack}
-"""Strategy name (parameter ``strategy``) -> class; switching and dynamic attacks go here."""
+def _split(n: int, total_mw: float, weights) -> np.ndarray:
+    """``total_mw`` split over ``n`` buses by ``weights`` (default equal), MW."""
+    w = np.ones(n) if weights is None or len(weights) == 0 else np.asarray(weights, dtype=float)
+    if w.shape != (n,) or not np.all(np.isfinite(w)) or w.min() < 0 or w.sum() <= 0:
+        raise AttackError(f"weights must be {n} non-negative numbers with a positive sum")
+    if not (np.isfinite(total_mw) and total_mw > 0):
+        raise AttackError(f"total_mw must be positive, got {total_mw}")
+    return total_mw * w / w.sum()
+
+
+class SwitchingAttack(AttackStrategy):
+    """Paper attack 2: the loads switched on and off at a grid resonance.
+
+    Reconnaissance (unless ``freq_hz`` is given): from ``recon_start_s`` for
+    ``recon_s`` the loads inject a small linear chirp (``chirp_mw`` total,
+    ``chirp_f0_hz`` to ``chirp_f1_hz``); the attacker records the frames' Δf
+    and, at the end, picks the largest resonance of the estimated frequency
+    response (:func:`attacker_node.recon.estimate_response`).  From
+    ``start_s`` the loads switch between 0 and their share of ``total_mw``
+    (square wave, 50 % duty) at that frequency.
+
+    Attributes
+    ----------
+    freq_hz : float or None     the switching frequency (None until identified)
+    response : FrequencyResponse or None   the reconnaissance estimate
+    """
+
+    def __init__(self, buses, total_mw: float = 800.0, start_s: float = 5.0, freq_hz: float = 0.0,
+                 weights=None, recon_start_s: float = 0.0, recon_s: float = 60.0,
+                 chirp_mw: float = 40.0, chirp_f0_hz: float = 0.1, chirp_f1_hz: float = 3.0,
+                 stop_s: float = float("inf")):
+        super().__init__(buses)
+        self.on_mw = _split(self.n, total_mw, weights)
+        self.share = self.on_mw / self.on_mw.sum()
+        self.freq_hz = float(freq_hz) if freq_hz and freq_hz > 0 else None
+        self.start_ns, self.stop_ns = s_to_ns(start_s), (s_to_ns(stop_s) if np.isfinite(stop_s) else None)
+        self.recon = None
+        if self.freq_hz is None:
+            if not (recon_s > 0 and 0 < chirp_f0_hz < chirp_f1_hz and chirp_mw > 0):
+                raise AttackError("reconnaissance needs recon_s > 0, chirp_mw > 0 and 0 < f0 < f1")
+            if recon_start_s + recon_s > start_s:
+                raise AttackError(f"the reconnaissance ({recon_start_s} s + {recon_s} s) must end "
+                                  f"before the attack starts ({start_s} s)")
+            self.recon = dict(t0_ns=s_to_ns(recon_start_s), t1_ns=s_to_ns(recon_start_s + recon_s),
+                              duration_s=recon_s, amp=chirp_mw, f0=chirp_f0_hz, f1=chirp_f1_hz,
+                              u=[], y=[])
+        self.response = None
+
+    def _chirp(self, t_ns: int) -> float:
+        r = self.recon
+        return float(chirp_mw((t_ns - r["t0_ns"]) / NS_PER_S, r["amp"], r["f0"], r["f1"], r["duration_s"]))
+
+    def answer(self, seq, stamp_ns, period_ns, f_hz):
+        r = self.recon
+        if r is not None and self.freq_hz is None:
+            if r["t0_ns"] <= stamp_ns < r["t1_ns"]:
+                u = self._chirp(stamp_ns)
+                r["u"].append(u)
+                r["y"].append(np.asarray(f_hz, dtype=float) - NOMINAL_FREQ_HZ)
+                return AttackAnswer(self.share * u, np.zeros(self.n))
+            if stamp_ns >= r["t1_ns"]:
+                y = np.array(r["y"])
+                # the load applied over frame k answers frame k: y[k+1] is its first response
+                self.response = estimate_response(np.array(r["u"][:-1]), y[1:], period_ns / NS_PER_S)
+                self.freq_hz = self.response.peak_hz
+        on = (self.freq_hz is not None and stamp_ns >= self.start_ns
+              and (self.stop_ns is None or stamp_ns < self.stop_ns))
+        if not on:
+            return AttackAnswer(np.zeros(self.n), np.zeros(self.n))
+        t_s = (stamp_ns - self.start_ns) / NS_PER_S
+        return AttackAnswer(self.on_mw * float(square_wave_mw(t_s, 1.0, self.freq_hz)), np.zeros(self.n))
+
+
+class DynamicAttackStrategy(AttackStrategy):
+    """Paper attacks 3 and 4: saturated feedback through the loads (after ref. [12]).
+
+    At construction the attacker designs its gain on its model of the grid
+    (:func:`attacker_node.dynamic.design_dynamic_attack`: the ``n_modes``
+    electromechanical modes its loads excite most moved to ``Re(s) > lambda_att``).
+    Every frame it updates its modal estimate from the frame's Δf and, from
+    ``start_s``, applies ``clip(K z_hat, -limit, limit)`` with ``limit`` each
+    bus's share of ``total_mw``.  A grid at rest gives the loop nothing to
+    amplify, so the attack opens with a kick: ``kick_fraction`` of its budget
+    for ``kick_s``; the oscillation then grows until the loads saturate.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The attacker's model; its loads are taken as the EV-bus ``P``
+        columns of ``B`` at the attacked buses (the same balance equations).
+    """
+
+    def __init__(self, buses, model, total_mw: float = 800.0, start_s: float = 5.0, weights=None,
+                 lambda_att: float = 0.2, n_modes: int = 3, kick_s: float = 0.1,
+                 kick_fraction: float = 0.1, stop_s: float = float("inf")):
+        super().__init__(buses)
+        from offline_synthesis.linear import LinearModel
+
+        cols = []
+        for b in self.buses:
+            name = f"P_EV{b}_MW"
+            if name not in model.input_names:
+                raise AttackError(f"the attacker's model has no load at bus {b}")
+            cols.append(model.input_names.index(name))
+        own = LinearModel(A=model.A, B=model.B, Bd=model.B[:, cols], C=model.C, D=model.D,
+                          Dd=np.zeros((model.n_outputs, self.n)), state_names=model.state_names,
+                          input_names=model.input_names,
+                          disturbance_names=tuple(f"P_ATK{b}_MW" for b in self.buses),
+                          output_names=model.output_names)
+        try:
+            self.design = design_dynamic_attack(own, lambda_att=lambda_att, n_modes=n_modes)
+        except (ValueError, RuntimeError) as exc:
+            raise AttackError(f"dynamic attack design failed: {exc}") from None
+        self.limit_mw = _split(self.n, total_mw, weights)
+        self.start_ns, self.stop_ns = s_to_ns(start_s), (s_to_ns(stop_s) if np.isfinite(stop_s) else None)
+        self.kick_ns = s_to_ns(kick_s)
+        if not 0 <= kick_fraction <= 1:
+            raise AttackError(f"kick_fraction must be in [0, 1], got {kick_fraction}")
+        self.kick_mw = kick_fraction * self.limit_mw
+        self.z = np.zeros(self.design.modal.A.shape[0])
+        self.w = np.zeros(self.n)
+
+    def answer(self, seq, stamp_ns, period_ns, f_hz):
+        dt_s = period_ns / NS_PER_S
+        if f_hz is not None and np.all(np.isfinite(f_hz)):
+            self.z, w = attack_step(self.design, self.z, np.asarray(f_hz) - NOMINAL_FREQ_HZ,
+                                    self.w, dt_s, self.limit_mw)
+        else:
+            w = self.w
+        if stamp_ns < self.start_ns or (self.stop_ns is not None and stamp_ns >= self.stop_ns):
+            w = np.zeros(self.n)
+        elif stamp_ns < self.start_ns + self.kick_ns:
+            w = self.kick_mw.copy()
+        self.w = w
+        return AttackAnswer(w.copy(), np.zeros(self.n))
+
+
+STRATEGIES = {"none": NoAttack, "static": StaticAttack, "switching": SwitchingAttack,
+              "dynamic": DynamicAttackStrategy}
+"""Strategy name (parameter ``strategy``) -> class."""
 
 
 def make_strategy(name: str, buses: Sequence[int] = ATTACK_BUSES, **kwargs) -> AttackStrategy:

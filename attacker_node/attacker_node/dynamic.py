@@ -33,6 +33,10 @@ from offline_synthesis.modes import EM_BAND_HZ
 from offline_synthesis.observer import lqr_observer
 
 
+#: Relative margin of the LMI's region boundary over ``lambda_att``.
+DESIGN_MARGIN = 0.05
+
+
 @dataclasses.dataclass(frozen=True)
 class ModalModel:
     """Real modal coordinates of selected oscillatory modes.
@@ -85,7 +89,11 @@ class DynamicAttack:
 
 
 def modal_model(model: LinearModel, n_modes: int = 3, band_hz=EM_BAND_HZ) -> ModalModel:
-    """The ``n_modes`` least-damped oscillatory modes of ``model`` in ``band_hz``.
+    """The ``n_modes`` oscillatory modes in ``band_hz`` the attacker's loads excite most.
+
+    Modes are ranked by their peak gain from the loads ``Bd`` to the outputs,
+    ``|C v| |w Bd| / |Re(s)|`` (residue over damping): the attacker targets
+    what it can move and what it sees.
 
     Parameters
     ----------
@@ -110,8 +118,10 @@ def modal_model(model: LinearModel, n_modes: int = 3, band_hz=EM_BAND_HZ) -> Mod
     cand = np.where((f >= band_hz[0]) & (f <= band_hz[1]))[0]
     if cand.size < n_modes:
         raise ValueError(f"only {cand.size} oscillatory modes in {band_hz} Hz, {n_modes} asked")
-    zeta = -lam[cand].real / np.abs(lam[cand])
-    chosen = cand[np.argsort(zeta)[:n_modes]]
+    # peak modal gain from the attacker's loads to the frequencies: |C v| |w Bd| / |Re(s)|
+    peak = np.array([np.linalg.norm(model.C @ V[:, i]) * np.linalg.norm(W[i] @ model.Bd)
+                     / abs(lam[i].real) for i in cand])
+    chosen = cand[np.argsort(-peak)[:n_modes]]
     blocks, Bs, Ts, Cs = [], [], [], []
     for i in chosen:
         s, w0 = lam[i].real, lam[i].imag
@@ -139,7 +149,7 @@ def design_dynamic_attack(model: LinearModel, lambda_att: float = 0.2, n_modes: 
     lambda_att : float
         Target region boundary, 1/s (> 0: unstable).
     n_modes : int
-        Number of least-damped electromechanical modes targeted.
+        Number of electromechanical modes targeted (see :func:`modal_model`).
     eps : float
         Margin of the strict LMI.
 
@@ -154,7 +164,9 @@ def design_dynamic_attack(model: LinearModel, lambda_att: float = 0.2, n_modes: 
 
         A_m X + X A_m^T + B_m W + W^T B_m^T - 2 lambda_att X > 0,  K = W X^-1.
 
-    Among those, ``||W||`` is minimized with ``X >= I`` (Schur complement
+    The LMI is posed for ``(1 + DESIGN_MARGIN) lambda_att`` so that the full
+    interconnection (grid + attacker's observer), not only the design model,
+    lies inside the region.  Among those, ``||W||`` is minimized with ``X >= I`` (Schur complement
     ``[[t I, W], [W^T, t I]] >= 0``), which keeps the gain, and so the attack
     load for a given oscillation, small.
     """
@@ -167,7 +179,8 @@ def design_dynamic_attack(model: LinearModel, lambda_att: float = 0.2, n_modes: 
     X = cp.Variable((r, r), symmetric=True)
     W = cp.Variable((q, r))
     t = cp.Variable()
-    region = m.A @ X + X @ m.A.T + m.B @ W + W.T @ m.B.T - 2 * lambda_att * X
+    lam = (1.0 + DESIGN_MARGIN) * lambda_att
+    region = m.A @ X + X @ m.A.T + m.B @ W + W.T @ m.B.T - 2 * lam * X
     cons = [X >> np.eye(r), 0.5 * (region + region.T) >> eps * np.eye(r),
             cp.bmat([[t * np.eye(q), W], [W.T, t * np.eye(r)]]) >> 0]
     prob = cp.Problem(cp.Minimize(t), cons)

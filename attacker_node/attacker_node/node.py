@@ -18,7 +18,20 @@ from evshield import contract as ct
 from rclpy.node import Node
 
 from evshield import rosnode as ru
-from .core import make_strategy
+from .core import AttackError, make_strategy
+
+
+def load_attacker_model(path: str):
+    """The attacker's LinearModel: ``path``, or the project's linearization when empty."""
+    from importlib import resources
+
+    from offline_synthesis.linear import LinearModel
+
+    src = path or resources.files("offline_synthesis") / "case" / "ieee39_linear.npz"
+    try:
+        return LinearModel.load(src)
+    except (OSError, KeyError, ValueError) as exc:
+        raise AttackError(f"linear_model_path {src}: {exc}") from None
 
 
 class AttackerNode(Node):
@@ -26,17 +39,43 @@ class AttackerNode(Node):
     def __init__(self):
         super().__init__(ct.NODE_NAMES["attacker_node"], **ru.NODE_OPTIONS)
         d = lambda *a: ru.declare(self, *a)  # noqa: E731
-        strategy = d("strategy", "static", "'static' or 'none'")
+        strategy = d("strategy", "static", "'none', 'static', 'switching' or 'dynamic'")
         buses = d("attack_buses", list(ct.ATTACK_BUSES), "attacked buses (channel order)")
-        total_mw = d("total_mw", 800.0, "static attack: step size, MW (split over the buses)")
-        start_s = d("start_s", 5.0, "static attack: step time, s")
-        stop_s = d("stop_s", -1.0, "static attack: end of the step, s (< 0: never)")
-        weights = d("weights", [], "static attack: split weights per bus ([] = equal)")
+        total_mw = d("total_mw", 800.0, "attack size (static step / switching on-level / dynamic "
+                                        "saturation), MW, split over the buses")
+        start_s = d("start_s", 5.0, "attack start, s")
+        stop_s = d("stop_s", -1.0, "attack end, s (< 0: never)")
+        weights = d("weights", [], "split weights per bus ([] = equal)")
         frame_period_s = d("frame_period_s", ct.FRAME_PERIOD_S, "PMU frame period, s")
-        kwargs = {} if strategy == "none" else dict(
-            total_mw=total_mw, start_s=start_s, weights=weights,
-            stop_s=stop_s if stop_s >= 0 else float("inf"))
+        freq_hz = d("freq_hz", 0.0, "switching: frequency, Hz (0: find it by reconnaissance)")
+        recon_start_s = d("recon_start_s", 0.0, "switching: reconnaissance start, s")
+        recon_s = d("recon_s", 60.0, "switching: reconnaissance (chirp) duration, s")
+        chirp_mw = d("chirp_mw", 40.0, "switching: chirp amplitude, MW total")
+        chirp_f0_hz = d("chirp_f0_hz", 0.1, "switching: chirp start frequency, Hz")
+        chirp_f1_hz = d("chirp_f1_hz", 3.0, "switching: chirp end frequency, Hz")
+        model_path = d("linear_model_path", "", "dynamic: the attacker's LinearModel .npz "
+                                                "('' = the project's 39-bus linearization)")
+        lambda_att = d("lambda_att", 0.2, "dynamic: target region Re(s) > lambda_att, 1/s")
+        n_modes = d("n_modes", 3, "dynamic: number of targeted modes")
+        kick_s = d("kick_s", 0.1, "dynamic: duration of the opening kick, s")
+        kick_fraction = d("kick_fraction", 0.1, "dynamic: opening kick, fraction of the budget")
+        common = dict(total_mw=total_mw, start_s=start_s, weights=weights,
+                      stop_s=stop_s if stop_s >= 0 else float("inf"))
+        if strategy == "none":
+            kwargs = {}
+        elif strategy == "switching":
+            kwargs = dict(common, freq_hz=freq_hz, recon_start_s=recon_start_s, recon_s=recon_s,
+                          chirp_mw=chirp_mw, chirp_f0_hz=chirp_f0_hz, chirp_f1_hz=chirp_f1_hz)
+        elif strategy == "dynamic":
+            kwargs = dict(common, model=load_attacker_model(model_path), lambda_att=lambda_att,
+                          n_modes=n_modes, kick_s=kick_s, kick_fraction=kick_fraction)
+        else:
+            kwargs = common
         self.core = make_strategy(strategy, buses, **kwargs)
+        if strategy == "dynamic":
+            eig = self.core.design.closed_loop_eigenvalues
+            self.get_logger().info("dynamic attack design: targeted eigenvalues " + ", ".join(
+                f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0))
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
         self.pub = self.create_publisher(ct.msg_class(ct.ATTACK), ct.ATTACK.name, ct.qos_profile(ct.ATTACK))
@@ -44,6 +83,8 @@ class AttackerNode(Node):
                                  ct.qos_profile(ct.PMU))
         self._msg = ct.msg_class(ct.ATTACK)()
         self.get_logger().info(f"attack {strategy} on buses {buses}")
+
+        self._reported = False
 
     def pmu_callback(self, msg) -> None:
         ru.trace("att_pmu_in", -1)
@@ -53,6 +94,9 @@ class AttackerNode(Node):
             self.get_logger().warning(f"PMU frame unreadable: {exc}", throttle_duration_sec=1.0)
             return
         ans = self.core.answer(frame.seq, frame.stamp_ns, self.period_ns, frame.f_hz)
+        if not self._reported and getattr(self.core, "response", None) is not None:
+            self._reported = True
+            self.get_logger().info(f"reconnaissance: switching at {self.core.freq_hz:.3f} Hz")
         self.pub.publish(ct.pack_plant_input(frame.seq, frame.stamp_ns, ans.p_mw, ans.delay_s,
                                              self.names, self._msg))
         ru.trace("att_out", frame.seq)

@@ -36,7 +36,7 @@ def test_none_and_factory():
     assert isinstance(make_strategy("none", (3, 4)), NoAttack)
     np.testing.assert_array_equal(make_strategy("none", (3, 4)).answer(0, 0, T, None).p_mw, 0.0)
     with pytest.raises(AttackError, match="strategy"):
-        make_strategy("dynamic")
+        make_strategy("nonsense")
 
 
 @pytest.mark.parametrize("kw, match", [
