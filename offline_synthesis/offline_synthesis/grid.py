@@ -245,6 +245,34 @@ class GridCase:
             ss.b_update(models)
             tds.do_switch()
 
+    def trip_line(self, bus_a: int, bus_b: int) -> None:
+        """Open every in-service line between ``bus_a`` and ``bus_b`` from now on."""
+        ss = self.system
+        idx = [i for i, a, b, u in zip(ss.Line.idx.v, ss.Line.bus1.v, ss.Line.bus2.v, ss.Line.u.v)
+               if {int(a), int(b)} == {int(bus_a), int(bus_b)} and u]
+        if not idx:
+            raise CaseError(f"no in-service line between buses {bus_a} and {bus_b}")
+        self._trip("Line", idx)
+
+    def trip_generator(self, bus: int) -> None:
+        """Take the generator at ``bus`` out of service from now on."""
+        ss = self.system
+        idx = [i for i, b, u in zip(ss.GENROU.idx.v, ss.GENROU.bus.v, ss.GENROU.u.v)
+               if int(b) == int(bus) and u]
+        if not idx:
+            raise CaseError(f"no in-service generator at bus {bus}")
+        self._trip("GENROU", idx)
+
+    def _trip(self, model: str, idx: list) -> None:
+        """Switch devices off like ANDES's Toggle: status, switch actions, fresh Jacobian."""
+        self._require_init()
+        ss = self.system
+        for i in idx:
+            ss.set_status(model, i, 0)
+        ss.switch_action(ss.exist.pflow_tds)
+        ss.vars_to_models()
+        ss.TDS.custom_event = True
+
     def freq_hz(self) -> np.ndarray:
         """Generator rotor frequencies, Hz, shape (10,), in :attr:`gen_names` order."""
         self._require_init()

@@ -161,3 +161,32 @@ def test_newton_tolerance_does_not_move_the_frequencies():
         runs.append(np.array(y))
     assert np.abs(runs[1] - 60.0).max() > 0.05
     assert np.abs(runs[0] - runs[1]).max() < 1e-5
+
+
+def test_line_trip_disturbs_and_settles():
+    g = GridCase()
+    g.init()
+    g.advance(0.5)
+    g.trip_line(4, 5)
+    y = []
+    for k in range(300):
+        g.advance(0.5 + (k + 1) * DT_S)
+        y.append(g.freq_hz() - 60.0)
+    y = np.array(y)
+    assert np.abs(y).max() > 1e-3  # the trip moved the machines
+    assert np.abs(y).max() < 0.1
+    with pytest.raises(CaseError, match="no in-service line"):
+        g.trip_line(4, 5)
+
+
+def test_generator_trip_of_a_pv_machine():
+    g = GridCase()
+    g.init()
+    g.advance(0.2)
+    g.trip_generator(38)
+    g.advance(2.0)
+    f = g.freq_hz()
+    survivors = [i for i, n in enumerate(g.gen_names) if n != "G38"]
+    assert np.all(f[survivors] < 60.0 - 0.01)  # lost generation: frequency falls
+    with pytest.raises(CaseError, match="no in-service generator"):
+        g.trip_generator(38)
