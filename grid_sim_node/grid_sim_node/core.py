@@ -155,6 +155,12 @@ class AndesPlant:
     def freq_hz(self) -> np.ndarray:
         return np.asarray(self.case.freq_hz(), dtype=float)
 
+    def apply_event(self, event: "GridEvent") -> None:
+        try:
+            getattr(self.case, event.kind)(*event.args)
+        except ValueError as exc:
+            raise GridSimError(f"event {event.kind} {event.args}: {exc}") from None
+
 
 # --------------------------------------------------------------------------
 # inputs with effect times
@@ -223,6 +229,41 @@ class InputSchedule:
 
 
 # --------------------------------------------------------------------------
+# topology events
+
+
+@dataclasses.dataclass(frozen=True)
+class GridEvent:
+    """A topology event: ``kind`` 'trip_line' (args: two buses) or 'trip_generator' (a bus)."""
+
+    t_ns: int
+    kind: str
+    args: tuple[int, ...]
+
+
+_EVENT_ARITY = {"trip_line": 2, "trip_generator": 1}
+
+
+def parse_event(text: str) -> GridEvent:
+    """``"trip_line 4 5 at 10.0"`` or ``"trip_generator 39 at 10.0"`` -> :class:`GridEvent`.
+
+    The event takes effect at the first frame at or after its time (seconds).
+    """
+    words = str(text).split()
+    try:
+        kind, rest = words[0], words[1:]
+        at = rest.index("at")
+        args = tuple(int(w) for w in rest[:at])
+        t_s = float(rest[at + 1])
+        if _EVENT_ARITY[kind] != len(args) or len(rest) != at + 2 or not t_s >= 0:
+            raise ValueError
+    except (IndexError, ValueError, KeyError):
+        raise GridSimError(f"event {text!r}: expected 'trip_line BUS BUS at T' or "
+                           f"'trip_generator BUS at T' (T >= 0 s)") from None
+    return GridEvent(s_to_ns(t_s), kind, args)
+
+
+# --------------------------------------------------------------------------
 # the core
 
 
@@ -238,6 +279,7 @@ class GridSimConfig:
     ev_buses, attack_buses : tuple of int
     inject_nan_seq : int        frame whose frequencies are replaced by NaN (-1: never); test hook
     inject_nan_invalid : bool   also mark that frame invalid in STAT (else STAT says "good")
+    events : tuple of GridEvent  topology events (andes plant), see :func:`parse_event`
     """
 
     frame_period_s: float = 0.01
@@ -247,8 +289,12 @@ class GridSimConfig:
     attack_buses: tuple[int, ...] = ATTACK_BUSES
     inject_nan_seq: int = -1
     inject_nan_invalid: bool = False
+    events: tuple = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "events", tuple(sorted(
+            (parse_event(e) if isinstance(e, str) else e for e in self.events),
+            key=lambda e: e.t_ns)))
         if not (self.frame_period_s > 0 and np.isfinite(self.frame_period_s)):
             raise GridSimError(f"frame_period_s must be > 0, got {self.frame_period_s}")
         if not (self.end_time_s > 0 and np.isfinite(self.end_time_s)):
@@ -291,6 +337,7 @@ class GridCounters:
     rejected_inputs: int = 0        # wrong size / NaN / future frame
     missed_deadlines: int = 0       # frames that went on without all answers
     nan_injected: int = 0
+    events: int = 0                 # topology events applied
 
 
 class GridSimCore:
@@ -320,6 +367,9 @@ class GridSimCore:
         self._ev_answered = False
         self._attack_answered = False
         self._stat_good = np.zeros(len(self.gen_names), dtype=np.int64)
+        self._events = list(config.events)
+        if self._events and not hasattr(plant, "apply_event"):
+            raise GridSimError(f"{type(plant).__name__} has no topology events (use plant 'andes')")
         self.plant.set_inputs(self.ev.current, self.attack.current)
 
     @property
@@ -399,6 +449,9 @@ class GridSimCore:
             self.counters.missed_deadlines += 1
         t0 = self.t_ns
         t1 = t0 + self.period_ns
+        while self._events and self._events[0].t_ns <= t0:
+            self.plant.apply_event(self._events.pop(0))
+            self.counters.events += 1
         pts = sorted(set(self.ev.breakpoints(t0, t1)) | set(self.attack.breakpoints(t0, t1)))
         t = t0
         for tb in pts + [t1]:

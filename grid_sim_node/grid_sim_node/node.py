@@ -45,6 +45,8 @@ class GridSimNode(Node):
         quantum_s = d("effect_quantum_s", 0.001, "effect times are rounded up to this sub-step, s")
         inject_nan_seq = d("inject_nan_seq", -1, "test hook: frame whose frequencies are NaN (-1 off)")
         inject_nan_invalid = d("inject_nan_invalid", False, "test hook: also flag that frame invalid in STAT")
+        events = d("events", [""], "topology events, e.g. 'trip_line 4 5 at 10.0', "
+                                   "'trip_generator 38 at 10.0' (andes plant)")
         self.wait_for_start = d("wait_for_start", True, "wait for 'start' on /evshield/run_control")
         self.min_subscribers = d("min_subscribers", 2, "PMU subscribers required before starting")
         self.start_settle_s = d("start_settle_s", 0.2, "wall time between graph ready and frame 0, s")
@@ -64,7 +66,8 @@ class GridSimNode(Node):
         config = GridSimConfig(frame_period_s=frame_period_s, end_time_s=end_time_s,
                                effect_quantum_s=quantum_s, ev_buses=tuple(ev_buses),
                                attack_buses=tuple(attack_buses), inject_nan_seq=inject_nan_seq,
-                               inject_nan_invalid=inject_nan_invalid)
+                               inject_nan_invalid=inject_nan_invalid,
+                               events=tuple(e for e in events if e.strip()))
         if plant == "linear":
             if not linear_model_path:
                 raise GridSimError("plant 'linear' needs linear_model_path")

@@ -10,8 +10,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synthetic  # noqa: E402
 
 from evshield import contract as ct  # noqa: E402
-from grid_sim_node.core import (GridSimConfig, GridSimCore, GridSimError, InputSchedule,  # noqa: E402
-                                LinearPlant)
+from grid_sim_node.core import (GridEvent, GridSimConfig, GridSimCore, GridSimError,  # noqa: E402
+                                InputSchedule, LinearPlant, parse_event)
 from offline_synthesis.linear import c2d_zoh  # noqa: E402
 
 MS = 1_000_000
@@ -135,3 +135,42 @@ def test_nan_injection_hook(model):
 def test_bad_config(kw, match):
     with pytest.raises(GridSimError, match=match):
         GridSimConfig(**kw)
+
+
+@pytest.mark.parametrize("text, kind, args, t_ns", [
+    ("trip_line 4 5 at 10.0", "trip_line", (4, 5), 10_000 * MS),
+    ("trip_generator 38 at 2.5", "trip_generator", (38,), 2_500 * MS),
+], ids=["line", "generator"])
+def test_parse_event(text, kind, args, t_ns):
+    assert parse_event(text) == GridEvent(t_ns, kind, args)
+
+
+@pytest.mark.parametrize("text", ["trip_line 4 at 1", "explode 3 at 1", "trip_generator 38 at -1",
+                                  "trip_generator 38 1.0"], ids=["arity", "kind", "negative", "no-at"])
+def test_bad_event(text):
+    with pytest.raises(GridSimError, match="expected"):
+        parse_event(text)
+
+
+def test_events_fire_at_the_first_frame_at_or_after_their_time(model):
+    class Recording(LinearPlant):
+        fired = []
+
+        def apply_event(self, event):
+            self.fired.append((event, self.t_ns))
+
+    cfg = GridSimConfig(end_time_s=0.1, events=("trip_line 4 5 at 0.025",))
+    plant = Recording(model, cfg.quantum_ns, cfg.frame_period_ns)
+    core = GridSimCore(plant, cfg)
+    zeros = np.zeros(model.n_inputs)
+    while not core.done:
+        answer(core, zeros)
+        core.step()
+    assert [e.kind for e, _ in plant.fired] == ["trip_line"]
+    assert plant.fired[0][1] == 30 * MS
+    assert core.counters.events == 1
+
+
+def test_events_need_a_plant_that_has_them(model):
+    with pytest.raises(GridSimError, match="no topology events"):
+        make_core(model, events=("trip_line 4 5 at 1.0",))
