@@ -17,7 +17,6 @@ setup(
     maintainer_email="evshield@example.com",
     description="Load-altering attacker: static step attack answering each PMU frame.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "attacker_node = attacker_node.node:main",

@@ -17,7 +17,6 @@ setup(
     maintainer_email="evshield@example.com",
     description="CMS bridge: splits defender commands over EVCS clusters as OCPP 2.1 SetChargingProfile requests and models delay and uncertainty.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "cms_ocpp_bridge = cms_ocpp_bridge.node:main",

@@ -17,7 +17,6 @@ setup(
     maintainer_email="evshield@example.com",
     description="EV defender: u = K x_hat with engagement threshold, saturation and safe hold/ramp fallbacks.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "defender_node = defender_node.node:main",

@@ -17,7 +17,6 @@ setup(
     maintainer_email="evshield@example.com",
     description="Steps the New England 39-bus plant (ANDES nonlinear or full-order linear) in lock-step and publishes /clock and PMU frames.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "grid_sim_node = grid_sim_node.node:main",

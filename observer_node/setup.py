@@ -17,7 +17,6 @@ setup(
     maintainer_email="evshield@example.com",
     description="Discrete state observer on PMU frames: publishes the state estimate x_hat.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "observer_node = observer_node.node:main",

@@ -4,7 +4,7 @@
   returns its value coerced to that type (an integer given for a double is
   accepted); a value of the wrong type raises :class:`ParamError` with one
   clear line.
-* :func:`run` is the Jazzy ``main()``: SingleThreadedExecutor, clean exit on
+* :func:`run` is the Jazzy ``main()``: an executor spun in short turns, clean exit on
   SIGINT/SIGTERM, a bad parameter or configuration printed as one line and a
   non-zero exit code, never a traceback.
 """
@@ -91,6 +91,34 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+def make_executor(kind: str | None = None):
+    """rclpy's C++ ``EventsExecutor`` (default) or the ``SingleThreadedExecutor``.
+
+    The events executor costs about a quarter of the CPU per message (measured
+    65 vs 230 us) and took the linear lock-step graph from 2.6x to 4.4x real
+    time.  ``EVSHIELD_EXECUTOR=single`` selects the other one.
+    """
+    import os
+
+    kind = kind or os.environ.get("EVSHIELD_EXECUTOR", "events")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin_until_shutdown(executor, poll_s: float = 0.1, keep_going: Callable[[], bool] | None = None) -> None:
+    """Spin in short turns until the context shuts down (or ``keep_going()`` is False).
+
+    ``EventsExecutor.spin()`` was seen to ignore SIGINT (and to busy-loop
+    after shutdown); rclpy's signal handler shuts the context down, which
+    wakes the executor, so checking :func:`rclpy.ok` between turns ends the
+    loop on SIGINT and SIGTERM.
+    """
+    while rclpy.ok() and (keep_going is None or keep_going()):
+        executor.spin_once(timeout_sec=poll_s)
+
+
 def run(node_factory: Callable[[], Node], prog: str, args=None,
         errors: tuple[type[BaseException], ...] = (ValueError, OSError),
         keep_going: Callable[[Node], bool] | None = None) -> int:
@@ -112,13 +140,11 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
     rc = 0
     try:
         node = node_factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
-        if keep_going is None:
-            executor.spin()
-        else:
-            while rclpy.ok() and keep_going(node):
-                executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor, keep_going=None if keep_going is None else
+                            (lambda: keep_going(node)))
+        if keep_going is not None:
             rc = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,0 +1,52 @@
+"""Shared by the benchmarks: run a scenario through ``evshield run`` in a subprocess."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("evshield", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
+            "cms_ocpp_bridge", "attacker_node")
+GAIN_FILE = REPO / "offline_synthesis" / "offline_synthesis" / "gains" / "mixed_robust"
+LINEAR_MODEL = REPO / "offline_synthesis" / "offline_synthesis" / "case" / "ieee39_linear.npz"
+
+for _p in PACKAGES:          # the benchmark reads bags with evshield itself
+    if str(REPO / _p) not in sys.path:
+        sys.path.append(str(REPO / _p))
+
+
+def env() -> dict:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join([str(REPO / p) for p in PACKAGES]
+                                      + ([e["PYTHONPATH"]] if e.get("PYTHONPATH") else []))
+    e.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    return e
+
+
+def run(sc: dict, out: Path | None) -> tuple[Path, dict]:
+    """Run ``sc``; returns (run folder, run.json). Exits with the launcher's message on failure."""
+    out = Path(out) if out else Path(tempfile.mkdtemp(prefix="evshield-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "scenario.in.yaml"
+    path.write_text(yaml.safe_dump(sc), encoding="utf-8")
+    run_dir = out / "run"
+    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "run", str(path), "-o",
+                           str(run_dir)], env=env())
+    info = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
+    if proc.returncode != 0:
+        sys.exit(f"bench: the run failed (exit {proc.returncode}); see {run_dir}")
+    return run_dir, info
+
+
+def gain_file(arg: str | None) -> str:
+    g = Path(arg) if arg else GAIN_FILE
+    if not (g.exists() or any(g.with_name(g.name + e).exists() for e in (".npz", ".json"))):
+        sys.exit(f"bench: gain file {g} does not exist (pass --gain-file)")
+    return str(g)

@@ -1,0 +1,124 @@
+"""``evshield run SCENARIO.yaml``: run a scenario, record it, print the result table.
+
+The run folder holds ``bag/`` (rosbag2, MCAP), ``logs/<node>.log``,
+``params/<node>.yaml``, ``scenario.yaml`` (validated, with defaults),
+``run.json`` (how the run went), ``metrics.json`` and ``frequencies.png``;
+with ``compare_no_mitigation`` also ``no_mitigation/`` (same layout).
+Exit status: 0 when the run reached its end, 1 when a node died or the
+graph did not connect, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+import yaml
+
+from . import scenario as scn
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run a scenario (every node its own process)",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("scenario", nargs="?", help="scenario YAML file")
+    p.add_argument("-o", "--output", help="run folder (default <output_dir>/<name>-<UTC time>)")
+    p.add_argument("--domain-id", type=int, help="override ros.domain_id")
+    p.add_argument("--duration", type=float, help="override duration_s")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the no-mitigation run even if the scenario asks for it")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--check", action="store_true", help="validate the scenario and exit")
+    p.add_argument("--schema", action="store_true", help="print the scenario schema and exit")
+    p.set_defaults(func=main)
+
+
+def _overrides(args, sc: scn.Scenario) -> scn.Scenario:
+    changes = {}
+    if args.domain_id is not None:
+        changes["ros.domain_id"] = args.domain_id
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.no_compare:
+        changes["compare_no_mitigation"] = False
+    if not changes:
+        return sc
+    try:
+        return sc.with_values(**changes)
+    except scn.ScenarioError as exc:
+        raise scn.ScenarioError(f"command line: {exc}") from None
+
+
+def main(args) -> int:
+    if args.schema:
+        print(scn.schema_markdown())
+        return 0
+    if not args.scenario:
+        raise ValueError("a scenario file is required (see --schema)")
+    sc = _overrides(args, scn.load(args.scenario))
+    if args.check:
+        print(f"{args.scenario}: valid ({sc.name}, {sc['plant.type']} plant, "
+              f"{sc['attack.type']} attack, {sc['duration_s']:g} s)")
+        return 0
+
+    from . import metrics as mt
+    from . import plots
+    from .session import new_run_dir, run_once
+
+    def terminate(signum, frame):
+        raise KeyboardInterrupt   # SIGTERM: stop the nodes cleanly, like Ctrl-C
+    signal.signal(signal.SIGTERM, terminate)
+    # also when started with SIGINT ignored (a background job of a script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    run_dir = new_run_dir(sc, args.output)
+    (run_dir / "scenario.yaml").write_text(yaml.safe_dump(sc.to_nested(), sort_keys=False),
+                                           encoding="utf-8")
+    print(f"evshield run: {sc.name} -> {run_dir}", file=sys.stderr)
+    out = run_once(sc, run_dir, label=sc.name, progress=not args.quiet)
+    base = None
+    if sc["compare_no_mitigation"] and out.ok:
+        base_dir = run_dir / "no_mitigation"
+        base_dir.mkdir(exist_ok=True)
+        base = run_once(sc, base_dir, label=f"{sc.name} (no mitigation)",
+                        defender_enabled=False, progress=not args.quiet)
+
+    if out.error == "interrupted" or (base is not None and base.error == "interrupted"):
+        print(f"evshield run: interrupted; the nodes were stopped, partial run in {run_dir}",
+              file=sys.stderr)
+        return 130
+    failures = [o for o in (out, base) if o is not None and not o.ok]
+    for o in failures:
+        print(f"evshield run: error: run in {o.run_dir} stopped: {o.error}", file=sys.stderr)
+
+    # results from whatever the bags hold (also after a failure: what was recorded)
+    try:
+        series = mt.load_series(out.bag_dir)
+        bseries = mt.load_series(base.bag_dir) if base is not None and base.ok else None
+        m = mt.run_metrics(series, sc.window_start_s, bseries)
+    except (mt.MetricsError, OSError, ValueError, RuntimeError) as exc:
+        if not failures:        # after a failure the reason was printed above
+            print(f"evshield run: error: no results from {out.bag_dir}: {exc}", file=sys.stderr)
+        return 1
+    extra = {"scenario": sc.name, "run_dir": str(run_dir), "ok": out.ok,
+             "error": out.error, "wall_s": out.wall_s, "rtf": out.rtf,
+             "discovery_s": out.ready_s}
+    m.write_json(run_dir / "metrics.json", extra)
+    ctl = "defender disabled" if not sc["controller.enabled"] else \
+        f"controller {Path(sc['controller.gain_file']).name}"
+    title = (f"Generator frequency - {sc['attack.type']} attack "
+             f"{sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s, {ctl}")
+    ev_total = (series.ev_t_s, series.ev_p_mw.sum(axis=1)) if series.ev_t_s.size else None
+    plots.frequency_figure(
+        run_dir / "frequencies.png", series.t_s, series.f_hz, series.gen_names, title=title,
+        baseline=(bseries.t_s, bseries.f_hz) if bseries is not None else None,
+        baseline_title="same attack, no mitigation",
+        attack_s=sc["attack.start_s"] if sc["attack.type"] != "none" else None, ev=ev_total)
+    print()
+    print(f"{sc.name}: {sc['plant.type']} plant, {sc['attack.type']} attack "
+          f"{sc['attack.magnitude_mw']:g} MW on buses {sc['attack.buses']} at "
+          f"{sc['attack.start_s']:g} s, {ctl}, {sc['ros.mode']}")
+    print(mt.format_table(m))
+    print(f"wall {out.wall_s:.1f} s for {out.sim_s:.2f} s simulated ({out.rtf:.1f}x real time)")
+    print(f"results: {run_dir / 'metrics.json'}, {run_dir / 'frequencies.png'}, bag {out.bag_dir}")
+    return 1 if failures else 0

@@ -1,0 +1,314 @@
+"""Process management for ``evshield run`` (core: no rclpy import).
+
+Each node runs as its own process (``python -m <pkg>.node --ros-args
+--params-file ...``) with its stdout and stderr captured to
+``<run>/logs/<name>.log``, in its own session so that a Ctrl-C at the
+terminal reaches only the launcher, which then shuts the nodes down in
+order: SIGINT, wait, SIGTERM, wait, SIGKILL -- always by PID.
+
+A node that exits while the run is under way is a failure: the launcher
+stops the run and names the node, its exit status and its last log lines
+(:meth:`NodeProcess.describe_exit`).
+
+Fast DDS leaves shared-memory segments in ``/dev/shm`` when a participant
+is killed; :class:`ShmJanitor` removes only those that appeared during the
+run and whose lock file no live process holds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Iterable
+
+
+class LaunchError(RuntimeError):
+    """A node could not be started, or died while the run was under way."""
+
+
+def ros_env(domain_id: int, base: dict | None = None, extra: dict | None = None) -> dict:
+    """Environment of a node process: localhost-only discovery in ``domain_id``.
+
+    ``AMENT_PREFIX_PATH`` defaults to the interpreter's prefix (the venv holds
+    the ament index of the rclpy wheels).
+    """
+    env = dict(os.environ if base is None else base)
+    env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range in Jazzy
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
+    env.update(extra or {})
+    return env
+
+
+def tail_lines(path: Path, n: int = 15) -> list[str]:
+    """Last ``n`` lines of a text file (empty list if it does not exist)."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            return [line.rstrip("\n") for line in deque(fh, maxlen=n)]
+    except OSError:
+        return []
+
+
+def describe_returncode(rc: int | None) -> str:
+    if rc is None:
+        return "still running"
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exited with status {rc}"
+
+
+@dataclasses.dataclass
+class NodeSpec:
+    """How to start one node process.
+
+    Attributes
+    ----------
+    name : str          label used in messages and the log file name
+    argv : list of str  full command line
+    ros_node : str      the ROS node name it creates (for graph checks)
+    """
+
+    name: str
+    argv: list[str]
+    ros_node: str = ""
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the child gets SIGTERM if the launcher dies (PR_SET_PDEATHSIG), so a killed
+    launcher leaves no nodes behind (the recorder then closes its bag cleanly)."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+class NodeProcess:
+    """One node process with its log file."""
+
+    def __init__(self, spec: NodeSpec, log_dir: Path, env: dict):
+        self.spec = spec
+        self.name = spec.name
+        self.log_path = Path(log_dir) / f"{spec.name}.log"
+        self.env = env
+        self.proc: subprocess.Popen | None = None
+        self.expected_exit = False
+
+    def start(self) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_path, "wb")
+        try:
+            self.proc = subprocess.Popen(
+                self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                env=self.env, start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        except OSError as exc:
+            raise LaunchError(f"cannot start {self.name}: {exc}") from exc
+        finally:
+            log.close()
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc else None
+
+    def poll(self) -> int | None:
+        return self.proc.poll() if self.proc else None
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            try:
+                os.kill(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for the process to end; True if it ended."""
+        if self.proc is None:
+            return True
+        try:
+            self.proc.wait(timeout=max(0.0, timeout_s))
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def tail(self, n: int = 15) -> list[str]:
+        return tail_lines(self.log_path, n)
+
+    def describe_exit(self, n: int = 15) -> str:
+        """``node X (pid N) killed by SIGKILL; last log lines: ...`` for error messages."""
+        lines = self.tail(n)
+        body = "\n".join(f"    | {line}" for line in lines) if lines else "    | (no output)"
+        return (f"node {self.name} (pid {self.pid}) {describe_returncode(self.poll())}; "
+                f"last log lines from {self.log_path}:\n{body}")
+
+
+class ProcessGroup:
+    """The node processes of one run."""
+
+    def __init__(self, specs: Iterable[NodeSpec], log_dir: Path, env: dict):
+        self.nodes = [NodeProcess(s, log_dir, env) for s in specs]
+
+    def __iter__(self):
+        return iter(self.nodes)
+
+    def __getitem__(self, name: str) -> NodeProcess:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+    def start(self) -> None:
+        for node in self.nodes:
+            node.start()
+
+    def dead(self) -> list[NodeProcess]:
+        """Nodes that have exited without being asked to."""
+        return [n for n in self.nodes if n.proc is not None and n.poll() is not None
+                and not n.expected_exit]
+
+    def shutdown(self, order: Iterable[str] | None = None, *, sigint_s: float = 5.0,
+                 sigterm_s: float = 3.0) -> dict[str, str]:
+        """Stop every node: SIGINT, then SIGTERM, then SIGKILL, by PID.
+
+        ``order`` names nodes to stop one at a time first (e.g. the plant
+        before the others, the recorder last); the rest are stopped together
+        between.  Returns ``{name: how it ended}``.
+        """
+        order = list(order or [])
+        first = [self[n] for n in order[:-1] if n in self.names()] if order else []
+        last = [self[order[-1]]] if order and order[-1] in self.names() else []
+        middle = [n for n in self.nodes if n not in first and n not in last]
+        outcome: dict[str, str] = {}
+        for batch in [[n] for n in first] + [middle] + [last]:
+            outcome.update(self._stop_batch(batch, sigint_s, sigterm_s))
+        return outcome
+
+    def names(self) -> list[str]:
+        return [n.name for n in self.nodes]
+
+    @staticmethod
+    def _stop_batch(batch: list[NodeProcess], sigint_s: float, sigterm_s: float
+                    ) -> dict[str, str]:
+        out = {}
+        for n in batch:
+            n.expected_exit = True
+        steps = ((signal.SIGINT, sigint_s, "stopped by SIGINT"),
+                 (signal.SIGTERM, sigterm_s, "stopped by SIGTERM"),
+                 (signal.SIGKILL, 2.0, "killed (SIGKILL)"))
+        pending = [n for n in batch if n.alive()]
+        for n in batch:
+            if not n.alive() and n.proc is not None:
+                out[n.name] = f"had already ended: {describe_returncode(n.poll())}"
+        for sig, wait_s, label in steps:
+            if not pending:
+                break
+            for n in pending:
+                n.signal(sig)
+            deadline = time.monotonic() + wait_s
+            for n in pending:
+                n.wait(deadline - time.monotonic())
+            for n in pending:
+                if not n.alive():
+                    out[n.name] = label
+            pending = [n for n in pending if n.alive()]
+        return out
+
+
+class ShmJanitor:
+    """Remove Fast DDS shared-memory files left by participants of this run that were killed.
+
+    Only files that appeared after :meth:`snapshot` are considered:
+
+    * a segment ``fastrtps_<id>`` is removed when no process holds the lock
+      on its ``fastrtps_<id>_el`` file (Fast DDS keeps that lock for the life
+      of the participant);
+    * a port segment ``fastrtps_port<N>`` (and ``sem.fastrtps_port<N>_mutex``)
+      is removed when its port belongs to ``domain_id`` (``7400 + 250 d`` to
+      ``7400 + 250 (d + 1)``) and it has no lock file or a free one.
+    """
+
+    def __init__(self, shm_dir: str | Path = "/dev/shm", domain_id: int | None = None):
+        self.shm_dir = Path(shm_dir)
+        self.domain_id = domain_id
+        self.before: set[str] = set()
+
+    def snapshot(self) -> None:
+        self.before = set(self._names())
+
+    def _names(self) -> list[str]:
+        try:
+            return [p.name for p in self.shm_dir.iterdir() if "fastrtps_" in p.name]
+        except OSError:
+            return []
+
+    @staticmethod
+    def _lock_free(path: Path) -> bool:
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except OSError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return True
+        except OSError:
+            return False
+        finally:
+            os.close(fd)
+
+    def _our_port(self, name: str) -> bool:
+        if self.domain_id is None or not name.startswith("fastrtps_port"):
+            return False
+        try:
+            port = int(name[len("fastrtps_port"):])
+        except ValueError:
+            return False
+        base = 7400 + 250 * int(self.domain_id)
+        return base <= port < base + 250
+
+    def clean(self) -> list[str]:
+        """Remove this run's orphaned segments; returns the names removed."""
+        new = set(self._names()) - self.before
+        removed = []
+        for name in sorted(new):
+            if not name.startswith("fastrtps_") or name.endswith("_el"):
+                continue
+            lock = self.shm_dir / f"{name}_el"
+            if lock.exists():
+                orphan = self._lock_free(lock)
+            else:
+                orphan = self._our_port(name)
+            if not orphan:
+                continue
+            for victim in (name, f"{name}_el", f"sem.{name}_mutex"):
+                try:
+                    (self.shm_dir / victim).unlink()
+                    removed.append(victim)
+                except FileNotFoundError:
+                    pass
+        for name in sorted(new):   # a port mutex whose segment is already gone
+            if name.startswith("sem.fastrtps_port") and name.endswith("_mutex"):
+                seg = name[len("sem."):-len("_mutex")]
+                if self._our_port(seg) and not (self.shm_dir / seg).exists():
+                    try:
+                        (self.shm_dir / name).unlink()
+                        removed.append(name)
+                    except FileNotFoundError:
+                        pass
+        return removed

@@ -1,0 +1,394 @@
+"""Run metrics: frequency deviation per generator, attack-impact reduction, EV energy.
+
+Pure functions over arrays (:func:`frequency_metrics`, :func:`ev_usage`,
+:func:`reduction`) plus :func:`load_series` / :func:`run_metrics`, which read
+the arrays from a recorded bag through the topic contract.  No rclpy import.
+
+Conventions
+-----------
+* time in seconds of simulation time (the PMU frame stamps);
+* ``dev_hz`` is the generator frequency deviation ``f - 60 Hz``;
+* EV power in MW, positive = more load (charging), negative = V2G.
+
+The figures follow the paper (section 4): *maximum* deviation is the largest
+``|Δf|`` of a generator over the run, *average* deviation is the time mean of
+``|Δf|`` over the evaluation window (from the attack start to the end), and
+the overall values are the maximum over generators and the mean over
+generators.  Reduction is ``100 (1 - mitigated / unmitigated)`` percent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import contract
+
+
+class MetricsError(ValueError):
+    """The data does not allow the metric (empty, misshapen, missing topic)."""
+
+
+@dataclasses.dataclass
+class FrequencyMetrics:
+    """Frequency deviation statistics.
+
+    Attributes
+    ----------
+    names : tuple of str          generator ids, in PMU order
+    max_abs_hz : (g,) ndarray     max_t |Δf_i|, Hz (whole run)
+    mean_abs_hz : (g,) ndarray    mean over the window of |Δf_i|, Hz
+    overall_max_hz : float        max over generators of ``max_abs_hz``
+    overall_mean_hz : float       mean over generators of ``mean_abs_hz``
+    window_s : (float, float)     evaluation window for the means, s
+    frames : int                  PMU frames used
+    invalid_frames : int          frames left out because they hold NaN or inf
+    """
+
+    names: tuple[str, ...]
+    max_abs_hz: np.ndarray
+    mean_abs_hz: np.ndarray
+    overall_max_hz: float
+    overall_mean_hz: float
+    window_s: tuple[float, float]
+    frames: int
+    invalid_frames: int = 0
+
+
+@dataclasses.dataclass
+class EvUsage:
+    """EV effort of the mitigation.
+
+    Attributes
+    ----------
+    energy_mwh : float      ∫ Σ_i |P_i| dt, MWh (energy moved, charge + discharge)
+    net_energy_mwh : float  ∫ Σ_i P_i dt, MWh (+ = net charging)
+    peak_mw : float         max_t Σ_i |P_i(t)|, MW
+    peak_bus_mw : float     max over t and buses of |P_i(t)|, MW
+    """
+
+    energy_mwh: float
+    net_energy_mwh: float
+    peak_mw: float
+    peak_bus_mw: float
+
+
+@dataclasses.dataclass
+class Reduction:
+    """Attack-impact reduction against an unmitigated run, percent.
+
+    Attributes
+    ----------
+    max_pct, mean_pct : float          overall max / mean reduction
+    per_gen_max_pct : (g,) ndarray     per generator, of the max deviation
+    baseline : FrequencyMetrics        the unmitigated run's figures
+    """
+
+    max_pct: float
+    mean_pct: float
+    per_gen_max_pct: np.ndarray
+    baseline: FrequencyMetrics
+
+
+def frequency_metrics(t_s, dev_hz, names, window_s: tuple[float, float] | None = None
+                      ) -> FrequencyMetrics:
+    """Max and mean ``|Δf|`` per generator and overall.
+
+    Parameters
+    ----------
+    t_s : (T,) array_like        frame times, s, increasing
+    dev_hz : (T, g) array_like   frequency deviations, Hz
+    names : sequence of g str
+    window_s : (t0, t1), optional
+        Window of the means (inclusive); default the whole run.  The max is
+        always over the whole run.
+
+    Examples
+    --------
+    >>> m = frequency_metrics([0, 1, 2], [[0, 0], [0.1, -0.2], [0.0, 0.1]], ["G1", "G2"])
+    >>> float(m.overall_max_hz), [round(float(x), 3) for x in m.mean_abs_hz]
+    (0.2, [0.033, 0.1])
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    d = np.array(dev_hz, dtype=float, ndmin=2)
+    names = tuple(names)
+    if d.shape != (t.size, len(names)):
+        raise MetricsError(f"dev_hz: expected shape ({t.size}, {len(names)}), found {d.shape}")
+    if t.size == 0:
+        raise MetricsError("no PMU frames")
+    good = np.isfinite(d).all(axis=1)
+    if not good.any():
+        raise MetricsError("every PMU frame holds NaN or inf")
+    invalid = int((~good).sum())
+    t, d = t[good], d[good]
+    t0, t1 = window_s if window_s is not None else (t[0], t[-1])
+    sel = (t >= t0) & (t <= t1)
+    if not sel.any():
+        raise MetricsError(f"no frames in the window {t0:g}..{t1:g} s")
+    a = np.abs(d)
+    mx = a.max(axis=0)
+    mean = a[sel].mean(axis=0)
+    return FrequencyMetrics(names, mx, mean, float(mx.max()), float(mean.mean()),
+                            (float(t0), float(t1)), int(t.size), invalid)
+
+
+def ev_usage(t_s, p_mw, t_end_s: float | None = None) -> EvUsage:
+    """EV energy and peak power of piecewise-constant set-points.
+
+    Parameters
+    ----------
+    t_s : (T,) array_like       times the set-points take effect, s, increasing
+    p_mw : (T, n) array_like    active EV power deviation per bus, MW
+    t_end_s : float, optional   end of the last piece (default: last time, i.e. it counts 0)
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    p = np.array(p_mw, dtype=float, ndmin=2)
+    if t.size == 0:
+        return EvUsage(0.0, 0.0, 0.0, 0.0)
+    if p.shape[0] != t.size:
+        raise MetricsError(f"p_mw: expected {t.size} rows, found {p.shape[0]}")
+    end = t[-1] if t_end_s is None else max(float(t_end_s), t[-1])
+    dt = np.diff(np.append(t, end))
+    absum = np.abs(p).sum(axis=1)
+    return EvUsage(energy_mwh=float((absum * dt).sum() / 3600.0),
+                   net_energy_mwh=float((p.sum(axis=1) * dt).sum() / 3600.0),
+                   peak_mw=float(absum.max()), peak_bus_mw=float(np.abs(p).max()))
+
+
+def _pct(mit: np.ndarray | float, base: np.ndarray | float):
+    mit, base = np.asarray(mit, dtype=float), np.asarray(base, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(base > 0, 100.0 * (1.0 - mit / base), 0.0)
+    return out
+
+
+def reduction(mitigated: FrequencyMetrics, baseline: FrequencyMetrics) -> Reduction:
+    """Attack-impact reduction of ``mitigated`` against the unmitigated ``baseline``."""
+    if mitigated.names != baseline.names:
+        raise MetricsError(f"generator names differ: {mitigated.names} vs {baseline.names}")
+    return Reduction(float(_pct(mitigated.overall_max_hz, baseline.overall_max_hz)),
+                     float(_pct(mitigated.overall_mean_hz, baseline.overall_mean_hz)),
+                     _pct(mitigated.max_abs_hz, baseline.max_abs_hz), baseline)
+
+
+# --------------------------------------------------------------------------- bag side
+
+@dataclasses.dataclass
+class RunSeries:
+    """Arrays of one recorded run (sim time, s).
+
+    Attributes
+    ----------
+    t_s : (T,)            PMU frame times
+    f_hz : (T, g)         generator frequencies (absolute)
+    gen_names : tuple
+    ev_t_s : (K,)         applied set-point effect times
+    ev_mw : (K, 2 n_ev)   applied EV set-points (P, Q interleaved), MW / Mvar
+    ev_names : tuple
+    cmd_t_s : (C,)        defender command frame times
+    cmd : (C, 2 n_ev)     defender commands, MW / Mvar
+    cmd_flags : (C, 2 n_ev) int
+    attack_t_s : (A,)     attack effect times
+    attack_mw : (A, q)    attack load, MW
+    status : dict         last /evshield/run_status counters (strings), with "state"
+    counts : dict         messages per topic
+    """
+
+    t_s: np.ndarray
+    f_hz: np.ndarray
+    gen_names: tuple[str, ...]
+    ev_t_s: np.ndarray
+    ev_mw: np.ndarray
+    ev_names: tuple[str, ...]
+    cmd_t_s: np.ndarray
+    cmd: np.ndarray
+    cmd_flags: np.ndarray
+    attack_t_s: np.ndarray
+    attack_mw: np.ndarray
+    status: dict
+    counts: dict
+
+    @property
+    def dev_hz(self) -> np.ndarray:
+        return self.f_hz - contract.NOMINAL_FREQ_HZ
+
+    @property
+    def ev_p_mw(self) -> np.ndarray:
+        """Active-power columns (``P<bus>``) of ``ev_mw``."""
+        idx = [i for i, n in enumerate(self.ev_names) if n.startswith("P")]
+        return self.ev_mw[:, idx] if self.ev_mw.size else np.zeros((0, len(idx)))
+
+
+def _stack(rows: list[np.ndarray], width: int) -> np.ndarray:
+    return np.vstack(rows) if rows else np.zeros((0, width))
+
+
+def load_series(bag_dir: str | Path) -> RunSeries:
+    """Read the PMU frames, applied set-points, commands, attack and status of a bag.
+
+    Frames are de-duplicated by ``seq`` and sorted by sim time.  Works on a
+    killed (unrecovered) bag too, up to its damage.
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    from .recorder_core import iter_raw
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    wanted = {contract.PMU.name, contract.EV_APPLIED.name, contract.EV_COMMAND.name,
+              contract.ATTACK.name, contract.RUN_STATUS.name}
+    pmu: dict[int, tuple[int, np.ndarray]] = {}
+    gen_names: tuple[str, ...] = ()
+    ev, ev_names, cmd, cmd_names, att, att_names = [], (), [], (), [], ()
+    status: dict = {}
+    counts: dict[str, int] = {}
+    for topic, msgtype, _, data in iter_raw(bag_dir):
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic not in wanted:
+            continue
+        msg = ts.deserialize_cdr(data, msgtype)
+        if topic == contract.PMU.name:
+            fr = contract.unpack_pmu(msg, names=not gen_names)
+            gen_names = gen_names or fr.names
+            pmu[fr.seq] = (fr.stamp_ns, fr.f_hz)
+        elif topic == contract.EV_APPLIED.name:
+            pi = contract.unpack_plant_input(msg, names=not ev_names)
+            ev_names = ev_names or pi.names
+            ev.append((int(pi.effect_ns.min()) if pi.effect_ns.size else 0, pi.values))
+        elif topic == contract.EV_COMMAND.name:
+            c = contract.unpack_ev_command(msg, names=not cmd_names)
+            cmd_names = cmd_names or c.names
+            cmd.append((c.stamp_ns, c.values, c.flags))
+        elif topic == contract.ATTACK.name:
+            pi = contract.unpack_plant_input(msg, names=not att_names)
+            att_names = att_names or pi.names
+            att.append((int(pi.effect_ns.min()) if pi.effect_ns.size else 0, pi.values))
+        elif topic == contract.RUN_STATUS.name:
+            _, message, level, counters = contract.unpack_status(msg)
+            status = dict(counters, state=message, level=level)
+    seqs = sorted(pmu, key=lambda s: pmu[s][0])
+    t = np.array([pmu[s][0] for s in seqs], dtype=float) / 1e9
+    f = _stack([pmu[s][1] for s in seqs], len(gen_names))
+    ev.sort(key=lambda e: e[0])
+    cmd.sort(key=lambda c: c[0])
+    att.sort(key=lambda a: a[0])
+    return RunSeries(
+        t_s=t, f_hz=f, gen_names=gen_names,
+        ev_t_s=np.array([e[0] for e in ev], dtype=float) / 1e9,
+        ev_mw=_stack([e[1] for e in ev], len(ev_names)), ev_names=ev_names,
+        cmd_t_s=np.array([c[0] for c in cmd], dtype=float) / 1e9,
+        cmd=_stack([c[1] for c in cmd], len(cmd_names)),
+        cmd_flags=_stack([c[2] for c in cmd], len(cmd_names)).astype(np.int64),
+        attack_t_s=np.array([a[0] for a in att], dtype=float) / 1e9,
+        attack_mw=_stack([a[1] for a in att], len(att_names)),
+        status=status, counts=counts)
+
+
+@dataclasses.dataclass
+class RunMetrics:
+    """Everything ``evshield run`` reports for one run.
+
+    Attributes
+    ----------
+    frequency : FrequencyMetrics
+    ev : EvUsage
+    missed_deadlines : int or None   from the plant's last run status (None if absent)
+    sim_end_s : float                last PMU frame time, s
+    status : dict                    last run status counters
+    reduction : Reduction or None    against the no-mitigation run, if one was made
+    """
+
+    frequency: FrequencyMetrics
+    ev: EvUsage
+    missed_deadlines: int | None
+    sim_end_s: float
+    status: dict
+    reduction: Reduction | None = None
+
+    def to_dict(self) -> dict:
+        f = self.frequency
+        out = {
+            "generators": [
+                {"name": n, "max_abs_dev_hz": float(mx), "mean_abs_dev_hz": float(me)}
+                for n, mx, me in zip(f.names, f.max_abs_hz, f.mean_abs_hz)],
+            "overall": {"max_abs_dev_hz": f.overall_max_hz, "mean_abs_dev_hz": f.overall_mean_hz},
+            "window_s": list(f.window_s), "frames": f.frames,
+            "invalid_frames": f.invalid_frames, "sim_end_s": self.sim_end_s,
+            "missed_deadlines": self.missed_deadlines,
+            "ev": dataclasses.asdict(self.ev),
+            "run_status": self.status,
+        }
+        if self.reduction is not None:
+            r = self.reduction
+            out["no_mitigation"] = {
+                "overall": {"max_abs_dev_hz": r.baseline.overall_max_hz,
+                            "mean_abs_dev_hz": r.baseline.overall_mean_hz},
+                "generators": [{"name": n, "max_abs_dev_hz": float(mx),
+                                "mean_abs_dev_hz": float(me)}
+                               for n, mx, me in zip(r.baseline.names, r.baseline.max_abs_hz,
+                                                    r.baseline.mean_abs_hz)]}
+            out["reduction_pct"] = {"max": r.max_pct, "mean": r.mean_pct,
+                                    "per_generator_max": [float(x) for x in r.per_gen_max_pct]}
+        return out
+
+    def write_json(self, path: str | Path, extra: dict | None = None) -> None:
+        data = self.to_dict()
+        data.update(extra or {})
+        Path(path).write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+
+
+def run_metrics(series: RunSeries, window_start_s: float = 0.0,
+                baseline: RunSeries | None = None) -> RunMetrics:
+    """:class:`RunMetrics` of a run (and its reduction against ``baseline``)."""
+    if series.t_s.size == 0:
+        raise MetricsError("the bag holds no PMU frames")
+    end = float(series.t_s[-1])
+    window = (min(window_start_s, end), end)
+    fm = frequency_metrics(series.t_s, series.dev_hz, series.gen_names, window)
+    ev = ev_usage(series.ev_t_s, series.ev_p_mw, end)
+    missed = series.status.get("missed_deadlines")
+    red = None
+    if baseline is not None:
+        if baseline.t_s.size == 0:
+            raise MetricsError("the no-mitigation bag holds no PMU frames")
+        bend = float(baseline.t_s[-1])
+        bm = frequency_metrics(baseline.t_s, baseline.dev_hz, baseline.gen_names,
+                               (min(window_start_s, bend), bend))
+        red = reduction(fm, bm)
+    return RunMetrics(fm, ev, int(missed) if missed not in (None, "") else None, end,
+                      series.status, red)
+
+
+def format_table(m: RunMetrics) -> str:
+    """The result table printed by ``evshield run``."""
+    f = m.frequency
+    base = m.reduction.baseline if m.reduction else None
+    head = f"{'generator':<12}{'max |Δf| Hz':>14}{'mean |Δf| Hz':>15}"
+    if base:
+        head += f"{'no-mit max':>13}{'no-mit mean':>13}{'reduction':>11}"
+    lines = [head, "-" * len(head)]
+    for i, n in enumerate(f.names):
+        row = f"{n:<12}{f.max_abs_hz[i]:>14.5f}{f.mean_abs_hz[i]:>15.5f}"
+        if base:
+            row += (f"{base.max_abs_hz[i]:>13.5f}{base.mean_abs_hz[i]:>13.5f}"
+                    f"{m.reduction.per_gen_max_pct[i]:>10.1f}%")
+        lines.append(row)
+    lines.append("-" * len(head))
+    row = f"{'overall':<12}{f.overall_max_hz:>14.5f}{f.overall_mean_hz:>15.5f}"
+    if base:
+        row += (f"{base.overall_max_hz:>13.5f}{base.overall_mean_hz:>13.5f}"
+                f"{m.reduction.max_pct:>10.1f}%")
+    lines.append(row)
+    lines.append("")
+    lines.append(f"mean over {f.window_s[0]:g}..{f.window_s[1]:g} s, {f.frames} PMU frames"
+                 + (f" ({f.invalid_frames} NaN/inf frames left out)" if f.invalid_frames else ""))
+    if m.reduction:
+        lines.append(f"attack-impact reduction vs no mitigation: max {m.reduction.max_pct:.1f}%, "
+                     f"mean {m.reduction.mean_pct:.1f}%")
+    md = "unknown" if m.missed_deadlines is None else str(m.missed_deadlines)
+    lines.append(f"missed deadlines: {md}")
+    lines.append(f"EV energy: {m.ev.energy_mwh:.4f} MWh moved (net {m.ev.net_energy_mwh:+.4f} MWh); "
+                 f"peak EV power {m.ev.peak_mw:.1f} MW (largest bus {m.ev.peak_bus_mw:.1f} MW)")
+    return "\n".join(lines)

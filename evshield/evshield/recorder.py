@@ -1,0 +1,174 @@
+"""``evshield_recorder``: records every topic, raw (CDR), into a crash-safe rosbag2/MCAP bag.
+
+The node polls the ROS graph, subscribes with ``raw=True`` to each new topic
+(QoS adapted to the offering publishers, as ``ros2 bag record`` does) and
+hands the serialized bytes to :class:`evshield.recorder_core.BagWriter`,
+which closes an MCAP chunk at least every ``flush_period_s``.  SIGINT and
+SIGTERM close the bag cleanly (summary + final ``metadata.yaml``); a SIGKILL
+loses at most the last flush period, and ``evshield bag recover`` makes the
+rest readable.
+
+Run::
+
+    evshield_recorder --ros-args -p output:=/tmp/run/bag
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .recorder_core import BagWriter, qos_profile_dict
+from .rosnode import make_executor, spin_until_shutdown
+
+NODE_NAME = "evshield_recorder"
+
+
+def message_class(msgtype: str):
+    """Python class of ``pkg/msg/Type`` (imported from the generated ``pkg.msg`` module)."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def _ns(duration) -> int:
+    return int(duration.nanoseconds) if duration is not None else 0
+
+
+def endpoint_qos_dict(qos: QoSProfile) -> dict:
+    """A publisher's offered QoS as a rosbag2 v9 ``offered_qos_profiles`` entry."""
+    return qos_profile_dict(
+        reliability="best_effort" if qos.reliability == ReliabilityPolicy.BEST_EFFORT
+        else "reliable",
+        durability="transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else "volatile",
+        history="keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
+        depth=qos.depth, deadline_ns=_ns(qos.deadline), lifespan_ns=_ns(qos.lifespan),
+        lease_ns=_ns(qos.liveliness_lease_duration))
+
+
+def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
+    """Request QoS compatible with every offering publisher (rosbag2's adaptive rule).
+
+    Reliable only when all publishers are reliable; transient-local only when
+    all are (so late-joined latched data is received).
+    """
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
+                                     for q in offered)
+    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                    for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """Subscribe raw to every topic and write it to a bag."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.declare_parameter("output", "bag")            # bag folder (created)
+        self.declare_parameter("topics", [""])             # only these ([""] = every topic)
+        self.declare_parameter("exclude", ["/parameter_events"])
+        self.declare_parameter("discovery_period_s", 0.1)  # graph poll period, s
+        self.declare_parameter("flush_period_s", 0.5)      # longest time data stays in RAM, s
+        self.declare_parameter("chunk_size", 256 * 1024)   # bytes
+        self.declare_parameter("depth", 1000)              # subscription queue depth
+        self.declare_parameter("compression", "zstd")
+        self.add_on_set_parameters_callback(self.on_set_parameters_callback)
+
+        gp = self.get_parameter
+        self.only = {t for t in gp("topics").value if t}
+        self.exclude = set(gp("exclude").value) - {""}
+        self.depth = int(gp("depth").value)
+        self.writer = BagWriter(
+            gp("output").value, chunk_size=int(gp("chunk_size").value),
+            flush_period_ns=int(gp("flush_period_s").value * 1e9),
+            compression=gp("compression").value, custom={"recorder": NODE_NAME})
+        self.subs = {}
+        self.create_timer(float(gp("discovery_period_s").value), self.discovery_callback)
+        self.create_timer(float(gp("flush_period_s").value), self.flush_callback)
+        self.discovery_callback()
+        self.get_logger().info(f"recording to {self.writer.bag_dir}")
+
+    def on_set_parameters_callback(self, params):
+        for p in params:
+            if p.name in ("discovery_period_s", "flush_period_s") and not p.value > 0:
+                return SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
+            if p.name in ("chunk_size", "depth") and not p.value > 0:
+                return SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
+        return SetParametersResult(successful=True)
+
+    def discovery_callback(self):
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or topic in self.exclude or (self.only and topic not in self.only):
+                continue
+            if len(types) != 1:
+                self.get_logger().warn(f"{topic} has several types {types}; not recorded")
+                self.subs[topic] = None
+                continue
+            infos = [i for i in self.get_publishers_info_by_topic(topic)
+                     if i.node_name != NODE_NAME]
+            if not infos:
+                continue  # only subscribers so far; wait for a publisher
+            offered = [i.qos_profile for i in infos]
+            try:
+                cls = message_class(types[0])
+                self.writer.add_topic(topic, types[0], [endpoint_qos_dict(q) for q in offered])
+            except (ImportError, AttributeError, LookupError, ValueError) as exc:
+                self.get_logger().error(f"{topic}: cannot record {types[0]}: {exc}")
+                self.subs[topic] = None
+                continue
+            self.subs[topic] = self.create_subscription(
+                cls, topic, self._make_callback(topic),
+                subscription_qos(offered, self.depth), raw=True)
+            self.get_logger().info(f"recording {topic} [{types[0]}]")
+
+    def _make_callback(self, topic: str):
+        write = self.writer.write
+
+        def message_callback(data: bytes) -> None:
+            write(topic, data, time.time_ns())
+        return message_callback
+
+    def flush_callback(self):
+        self.writer.flush()
+
+    def close(self):
+        self.writer.close()
+
+
+def main(args=None):
+    import os
+    import sys
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until_shutdown(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (OSError, ValueError, RuntimeError) as exc:
+        if node is None:            # bad output folder / parameters: one line, exit 1
+            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 1
+        raise
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

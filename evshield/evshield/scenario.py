@@ -1,0 +1,437 @@
+"""Scenario files: one YAML describes a whole run; validated, then turned into node parameters.
+
+Schema (every key optional except where marked; defaults shown by
+``evshield run --schema``, see :data:`FIELDS`)::
+
+    name: default                # run name (letters, digits, - _ .)
+    description: "..."
+    duration_s: 30.0             # simulated end time, s
+    output_dir: runs             # run folder = <output_dir>/<name>-<UTC time>
+    compare_no_mitigation: true  # also run with the defender disabled; report the reduction
+    ros:
+      domain_id: 42              # ROS_DOMAIN_ID of the run (0..101); discovery is localhost-only
+      mode: lockstep             # lockstep (deterministic, as fast as possible) | realtime
+      startup_timeout_s: 60      # longest wait for every node to connect (wall s)
+      failure_grace_s: 2.0       # after a node died: sim s still recorded, then the run stops
+    plant:
+      type: linear               # linear (LinearModel .npz) | andes (nonlinear 39-bus case)
+      model: package://offline_synthesis/case/ieee39_linear.npz
+      case: ""                   # andes case file ("" = the packaged one)
+      pss: true                  # andes: power-system stabilizers in service
+      frame_period_s: 0.01       # PMU frame period, s
+    controller:
+      gain_file: package://offline_synthesis/gains/mixed_robust
+      enabled: true              # false = no mitigation (defender commands zero)
+    attack:
+      type: static               # none | static | switching | dynamic (attacker_node strategies)
+      start_s: 5.0
+      magnitude_mw: 800.0        # total, split over the buses
+      buses: [3, 4, 24, 29]
+      stop_s: null               # end of the attack (null = never)
+      freq_hz: 0.0               # switching: frequency (0 = the attacker's reconnaissance finds it)
+      model: ""                  # dynamic: the attacker's LinearModel ("" = plant.model)
+    delays:                      # CMS -> EV communication delay (command to effect)
+      type: fixed                # fixed | gaussian (truncated to [0, max_ms] by redrawing)
+      mean_ms: 0.0               # the fixed delay, or the Gaussian mean
+      std_ms: 0.0                # gaussian only
+      max_ms: null               # gaussian truncation (null = mean + 3 std)
+      per: bus                   # one draw per bus (P and Q together) | per channel
+    uncertainty:
+      ev_response: 0.0           # applied = (1 + e) command, e uniform in [-this, +this]
+      per_frame: true            # redraw e every frame (else once per run)
+      seed: 1                    # random seed (delays, uncertainty)
+    ev:
+      fleet_mw: 2064.0           # EV fleet spread over the 19 load buses by load
+      resource_cap_mw: 0.0       # total |P| the defender really has, MW (0 = no cap)
+    faults:
+      nan_frame_s: null          # a PMU frame at this time carries NaN (test hook)
+      kill_node: null            # {node: observer, at_s: 10.0}: SIGKILL that node (test hook)
+    metrics:
+      window_start_s: null       # start of the mean-|Δf| window (null = attack start)
+    nodes:                       # extra ROS parameters per node, passed through verbatim
+      grid_sim: {}
+      observer: {}
+      defender: {}
+      cms_ocpp_bridge: {}
+      attacker: {}
+      recorder: {}
+
+Paths are relative to the scenario file's folder, or ``package://<pkg>/<path>``
+inside an installed (or importable) Python package.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib.util
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+
+
+class ScenarioError(ValueError):
+    """The scenario file is missing, unreadable or invalid (message names file and key)."""
+
+
+NODE_ROLES = ("grid_sim", "observer", "defender", "cms_ocpp_bridge", "attacker", "recorder")
+
+
+@dataclasses.dataclass(frozen=True)
+class Field:
+    """One scenario key: dotted path, default, checker and help text."""
+
+    path: str
+    default: Any
+    check: Callable[[str, Any], Any]
+    help: str
+
+
+# --------------------------------------------------------------------------- checkers
+
+def _num(lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
+         allow_none: bool = False):
+    def check(key: str, v: Any):
+        if v is None and allow_none:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ScenarioError(f"{key}: expected a number, got {v!r}")
+        if lo is not None and (v <= lo if open_lo else v < lo):
+            raise ScenarioError(f"{key}: must be {'>' if open_lo else '>='} {lo:g}, got {v!r}")
+        if hi is not None and v > hi:
+            raise ScenarioError(f"{key}: must be <= {hi:g}, got {v!r}")
+        return float(v)
+    return check
+
+
+def _int(lo: int, hi: int):
+    def check(key: str, v: Any):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ScenarioError(f"{key}: expected an integer, got {v!r}")
+        if not lo <= v <= hi:
+            raise ScenarioError(f"{key}: must be in {lo}..{hi}, got {v}")
+        return int(v)
+    return check
+
+
+def _bool(key: str, v: Any):
+    if not isinstance(v, bool):
+        raise ScenarioError(f"{key}: expected true or false, got {v!r}")
+    return v
+
+
+def _choice(*options: str):
+    def check(key: str, v: Any):
+        if v not in options:
+            hint = difflib.get_close_matches(str(v), options, n=1)
+            raise ScenarioError(f"{key}: expected one of {', '.join(options)}, got {v!r}"
+                                + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        return v
+    return check
+
+
+def _str(pattern: str | None = None):
+    def check(key: str, v: Any):
+        if not isinstance(v, str):
+            raise ScenarioError(f"{key}: expected a string, got {v!r}")
+        if pattern and not re.fullmatch(pattern, v):
+            raise ScenarioError(f"{key}: {v!r} is not allowed (letters, digits, - _ . only)")
+        return v
+    return check
+
+
+def _buses(key: str, v: Any):
+    from . import contract
+    if not isinstance(v, list) or not v or not all(isinstance(b, int) and not isinstance(b, bool)
+                                                   for b in v):
+        raise ScenarioError(f"{key}: expected a non-empty list of bus numbers, got {v!r}")
+    bad = [b for b in v if b not in contract.EV_BUSES]
+    if bad:
+        raise ScenarioError(f"{key}: bus {bad[0]} is not a load bus of the 39-bus case "
+                            f"({', '.join(map(str, contract.EV_BUSES))})")
+    if len(set(v)) != len(v):
+        raise ScenarioError(f"{key}: a bus is listed twice: {v}")
+    return list(v)
+
+
+def _mapping(key: str, v: Any):
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{key}: expected a mapping of parameter: value, got {v!r}")
+    for k, x in v.items():
+        if not isinstance(k, str):
+            raise ScenarioError(f"{key}: parameter names must be strings, got {k!r}")
+        if not isinstance(x, (bool, int, float, str, list)):
+            raise ScenarioError(f"{key}.{k}: a ROS parameter must be a bool, number, string or "
+                                f"list, got {type(x).__name__}")
+    return dict(v)
+
+
+def _kill(key: str, v: Any):
+    if v is None:
+        return None
+    if not isinstance(v, dict) or set(v) - {"node", "at_s"} or "node" not in v:
+        raise ScenarioError(f"{key}: expected {{node: <name>, at_s: <time>}}, got {v!r}")
+    _choice(*NODE_ROLES)(f"{key}.node", v["node"])
+    at = _num(0.0)(f"{key}.at_s", v.get("at_s", 0.0))
+    return {"node": v["node"], "at_s": at}
+
+
+def _path(key: str, v: Any):
+    if not isinstance(v, str):
+        raise ScenarioError(f"{key}: expected a path, got {v!r}")
+    return v
+
+
+DELAY_TYPES = ("fixed", "gaussian")
+
+FIELDS: tuple[Field, ...] = (
+    Field("name", "scenario", _str(r"[A-Za-z0-9_.-]+"), "run name"),
+    Field("description", "", _str(), "free text"),
+    Field("duration_s", 30.0, _num(0.0, 3600.0, open_lo=True), "simulated end time, s"),
+    Field("output_dir", "runs", _path, "parent of the run folders (relative to the current dir)"),
+    Field("compare_no_mitigation", False, _bool,
+          "also run with the defender disabled and report the reduction"),
+    Field("ros.domain_id", 42, _int(0, 101), "ROS_DOMAIN_ID of the run"),
+    Field("ros.mode", "lockstep", _choice("lockstep", "realtime"),
+          "lockstep: the plant waits for every answer (deterministic); realtime: wall clock"),
+    Field("ros.startup_timeout_s", 60.0, _num(0.0, 600.0, open_lo=True),
+          "longest wait for the graph to connect, wall s"),
+    Field("ros.failure_grace_s", 2.0, _num(0.0, 60.0),
+          "after a node died: sim s to keep recording before stopping the run"),
+    Field("plant.type", "linear", _choice("linear", "andes"), "plant model"),
+    Field("plant.model", "package://offline_synthesis/case/ieee39_linear.npz", _path,
+          "LinearModel .npz (linear plant)"),
+    Field("plant.case", "", _path, "ANDES case file ('' = packaged New England case)"),
+    Field("plant.pss", True, _bool, "ANDES: PSS in service"),
+    Field("plant.frame_period_s", 0.01, _num(0.001, 1.0), "PMU frame period, s"),
+    Field("controller.gain_file", "package://offline_synthesis/gains/mixed_robust", _path,
+          "gain file (offline_synthesis.gainfile)"),
+    Field("controller.enabled", True, _bool, "false: the defender commands zero (no mitigation)"),
+    Field("attack.type", "static", _choice("none", "static", "switching", "dynamic"),
+          "attack kind (paper section 4.2)"),
+    Field("attack.start_s", 5.0, _num(0.0), "attack start, s"),
+    Field("attack.magnitude_mw", 800.0, _num(0.0, 6000.0), "total attack load, MW"),
+    Field("attack.buses", [3, 4, 24, 29], _buses, "attacked buses (split equally)"),
+    Field("attack.stop_s", None, _num(0.0, allow_none=True), "attack end, s (null = never)"),
+    Field("attack.freq_hz", 0.0, _num(0.0, 50.0),
+          "switching: frequency, Hz (0 = found by the attacker's reconnaissance)"),
+    Field("attack.model", "", _path,
+          "dynamic: the attacker's LinearModel .npz ('' = plant.model)"),
+    Field("delays.type", "fixed", _choice(*DELAY_TYPES), "CMS -> EV delay law"),
+    Field("delays.mean_ms", 0.0, _num(0.0, 1000.0), "fixed delay, or Gaussian mean, ms"),
+    Field("delays.std_ms", 0.0, _num(0.0, 1000.0), "Gaussian standard deviation, ms"),
+    Field("delays.max_ms", None, _num(0.0, 1000.0, allow_none=True),
+          "Gaussian truncation, ms (null = mean + 3 std)"),
+    Field("delays.per", "bus", _choice("bus", "channel"), "one delay draw per bus or per channel"),
+    Field("uncertainty.ev_response", 0.0, _num(0.0, 1.0),
+          "EV response error half-width (applied = (1 + e) command, |e| <= this)"),
+    Field("uncertainty.per_frame", True, _bool, "redraw the EV response error every frame"),
+    Field("uncertainty.seed", 1, _int(0, 2**31 - 1), "random seed (delays, uncertainty)"),
+    Field("ev.fleet_mw", 2064.0, _num(0.0, 100000.0, open_lo=True),
+          "EV fleet, MW, spread over the load buses by load"),
+    Field("ev.resource_cap_mw", 0.0, _num(0.0), "total |P| really available, MW (0 = no cap)"),
+    Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
+    Field("faults.kill_node", None, _kill, "SIGKILL a node at a sim time: {node, at_s}"),
+    Field("metrics.window_start_s", None, _num(0.0, allow_none=True),
+          "mean-|Δf| window start (null = attack start)"),
+    *(Field(f"nodes.{r}", {}, _mapping, f"extra ROS parameters of {r}") for r in NODE_ROLES),
+)
+
+_BY_PATH = {f.path: f for f in FIELDS}
+_SECTIONS = {p.rsplit(".", 1)[0] for p in _BY_PATH if "." in p}
+for _s in list(_SECTIONS):
+    while "." in _s:
+        _s = _s.rsplit(".", 1)[0]
+        _SECTIONS.add(_s)
+
+
+@dataclasses.dataclass
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    values : dict      dotted key -> validated value (every key of :data:`FIELDS`)
+    source : Path      the file it came from (None for an in-memory dict)
+    base_dir : Path    folder that relative paths start from
+    """
+
+    values: dict[str, Any]
+    source: Path | None
+    base_dir: Path
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+    @property
+    def name(self) -> str:
+        return self.values["name"]
+
+    def resolve(self, key: str) -> Path:
+        """The path of ``key`` (``package://`` or relative to :attr:`base_dir`)."""
+        return resolve_path(self.values[key], self.base_dir, key)
+
+    def with_values(self, **changes: Any) -> "Scenario":
+        """A copy with dotted keys changed (``with_values(**{"controller.enabled": False})``)."""
+        values = dict(self.values)
+        for key, v in changes.items():
+            if key not in _BY_PATH:
+                raise ScenarioError(f"unknown scenario key {key!r}")
+            values[key] = _BY_PATH[key].check(key, v)
+        return Scenario(values, self.source, self.base_dir)
+
+    def to_nested(self) -> dict:
+        """The scenario as a nested mapping (what a YAML file would hold)."""
+        out: dict = {}
+        for key, v in self.values.items():
+            d = out
+            parts = key.split(".")
+            for p in parts[:-1]:
+                d = d.setdefault(p, {})
+            d[parts[-1]] = v
+        return out
+
+    @property
+    def window_start_s(self) -> float:
+        w = self.values["metrics.window_start_s"]
+        if w is not None:
+            return w
+        return self.values["attack.start_s"] if self.values["attack.type"] != "none" else 0.0
+
+
+def resolve_path(value: str, base_dir: Path, key: str = "path") -> Path:
+    """``package://pkg/rel`` -> inside the importable package ``pkg``; else relative to ``base_dir``."""
+    if value.startswith("package://"):
+        rest = value[len("package://"):]
+        pkg, _, rel = rest.partition("/")
+        try:
+            spec = importlib.util.find_spec(pkg)
+        except (ImportError, ValueError):
+            spec = None
+        if spec is None or not spec.submodule_search_locations:
+            raise ScenarioError(f"{key}: Python package {pkg!r} of {value!r} is not importable")
+        return Path(list(spec.submodule_search_locations)[0]) / rel
+    p = Path(value).expanduser()
+    return Path(os.path.normpath(p if p.is_absolute() else base_dir / p))
+
+
+def _flatten(data: dict, prefix: str, out: dict, source: str) -> None:
+    for k, v in data.items():
+        if not isinstance(k, str):
+            raise ScenarioError(f"{source}: key {k!r} is not a string")
+        key = f"{prefix}{k}"
+        if key in _BY_PATH:
+            out[key] = v
+        elif key in _SECTIONS:
+            if not isinstance(v, dict):
+                raise ScenarioError(f"{source}: {key}: expected a mapping, got {v!r}")
+            _flatten(v, key + ".", out, source)
+        else:
+            siblings = [p[len(prefix):].split(".")[0] for p in list(_BY_PATH) + list(_SECTIONS)
+                        if p.startswith(prefix)]
+            hint = difflib.get_close_matches(k, sorted(set(siblings)), n=1)
+            raise ScenarioError(f"{source}: unknown key {key!r}"
+                                + (f" (did you mean '{prefix}{hint[0]}'?)" if hint else ""))
+
+
+def from_dict(data: Any, source: Path | None = None, base_dir: Path | None = None) -> Scenario:
+    """Validate a parsed scenario mapping; raises :class:`ScenarioError` naming the key."""
+    label = str(source) if source else "scenario"
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{label}: expected a mapping at the top level, got "
+                            f"{type(data).__name__}")
+    flat: dict[str, Any] = {}
+    _flatten(data, "", flat, label)
+    values = {}
+    for f in FIELDS:
+        raw = flat.get(f.path, f.default)
+        try:
+            values[f.path] = f.check(f.path, raw)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{label}: {exc}") from None
+    if values["delays.type"] == "fixed" and values["delays.std_ms"]:
+        raise ScenarioError(f"{label}: delays.std_ms is set but the delay is fixed "
+                            "(use type: gaussian)")
+    if values["delays.max_ms"] is not None and values["delays.max_ms"] < values["delays.mean_ms"]:
+        raise ScenarioError(f"{label}: delays.max_ms is below delays.mean_ms")
+    if values["attack.type"] != "none" and values["attack.start_s"] >= values["duration_s"]:
+        raise ScenarioError(f"{label}: attack.start_s ({values['attack.start_s']:g}) is not before "
+                            f"duration_s ({values['duration_s']:g})")
+    kill = values["faults.kill_node"]
+    if values["attack.stop_s"] is not None and values["attack.stop_s"] <= values["attack.start_s"]:
+        raise ScenarioError(f"{label}: attack.stop_s is not after attack.start_s")
+    if kill and kill["at_s"] >= values["duration_s"]:
+        raise ScenarioError(f"{label}: faults.kill_node.at_s is not before duration_s")
+    base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
+    return Scenario(values, source, base)
+
+
+def load(path: str | Path, check_files: bool = True) -> Scenario:
+    """Read and validate a scenario file.
+
+    ``check_files`` also checks that the model, case and gain file exist.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {path} does not exist") from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ScenarioError(f"{path}: not valid YAML{where}: {problem}") from None
+    sc = from_dict(data, path.resolve(), path.resolve().parent)
+    if check_files:
+        check_scenario_files(sc)
+    return sc
+
+
+def gain_file_exists(p: Path) -> bool:
+    """A gain file is given by its stem, or by its arrays / sidecar file."""
+    return p.exists() or any(p.with_name(p.name + ext).exists() for ext in (".npz", ".json"))
+
+
+def check_scenario_files(sc: Scenario) -> None:
+    """Fail with one line when a referenced file is missing or the attack is not implemented."""
+    try:
+        from attacker_node.core import STRATEGIES
+    except ImportError:
+        STRATEGIES = None
+    if STRATEGIES is not None and sc["attack.type"] not in STRATEGIES:
+        raise ScenarioError(f"{sc.source}: attack.type: {sc['attack.type']!r} is not implemented "
+                            f"by attacker_node (it has {', '.join(sorted(STRATEGIES))})")
+    if sc["plant.type"] == "linear":
+        p = sc.resolve("plant.model")
+        if not p.is_file():
+            raise ScenarioError(f"{sc.source}: plant.model: {p} does not exist")
+    elif sc["plant.case"]:
+        p = sc.resolve("plant.case")
+        if not p.is_file():
+            raise ScenarioError(f"{sc.source}: plant.case: {p} does not exist")
+    needs_gain = sc["controller.enabled"] or sc["compare_no_mitigation"]
+    if needs_gain:
+        p = sc.resolve("controller.gain_file")
+        if not gain_file_exists(p):
+            raise ScenarioError(f"{sc.source}: controller.gain_file: {p} does not exist "
+                                "(neither as given nor with .npz / .json)")
+
+
+def schema_markdown() -> str:
+    """The schema as a Markdown table (README)."""
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    for f in FIELDS:
+        rows.append(f"| `{f.path}` | `{f.default!r}` | {f.help.replace('|', chr(92) + '|')} |")
+    return "\n".join(rows)

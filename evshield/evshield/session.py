@@ -1,0 +1,395 @@
+"""One ``evshield run``: scenario -> node processes -> bag -> metrics, JSON and PNG.
+
+Sequence of :func:`run_once`:
+
+1. write one parameter file per node under ``<run>/params/`` (from the
+   scenario, :func:`node_parameters`), make ``<run>/logs`` and ``<run>/bag``;
+2. start the recorder, then every node, each its own process
+   (:mod:`evshield.launcher`), with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+   and the scenario's ``ROS_DOMAIN_ID``;
+3. wait until every topic of the graph has its expected publishers and
+   subscribers (:meth:`evshield.rungraph.RunGraph.wait_ready`, counts, no
+   sleeps) -- the plant additionally waits for its own matched PMU
+   subscribers -- then latch ``start`` on ``/evshield/run_control``;
+4. follow ``/clock`` and ``/evshield/run_status`` until the plant reports
+   ``finished`` (it has reached ``duration_s``); any node that exits before
+   that stops the run with its name and last log lines;
+5. shut down: plant first, the other nodes, the recorder last (SIGINT, then
+   SIGTERM, then SIGKILL, by PID); remove the Fast DDS shared-memory files
+   of killed participants;
+6. read the bag back: metrics JSON and the generator-frequency PNG.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import yaml
+
+from . import contract
+from .launcher import LaunchError, NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
+from .scenario import Scenario
+
+#: role -> Python module whose ``main()`` runs the node.
+NODE_MODULES = {
+    "grid_sim": "grid_sim_node.node",
+    "observer": "observer_node.node",
+    "defender": "defender_node.node",
+    "cms_ocpp_bridge": "cms_ocpp_bridge.node",
+    "attacker": "attacker_node.node",
+    "recorder": "evshield.recorder",
+}
+#: ROS node name of each role (params files are keyed ``/**`` so names are not needed there).
+ROS_NODE_NAMES = {**{v: v for v in contract.NODE_NAMES.values()},
+                  "recorder": "evshield_recorder"}
+
+SHUTDOWN_ORDER = ("grid_sim", "recorder")   # plant first, recorder last, the rest together
+
+
+class RunFailed(RuntimeError):
+    """The run stopped before its end (a node died, the graph never connected, ...)."""
+
+
+# --------------------------------------------------------------------------- parameters
+
+def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
+                    ) -> dict[str, dict]:
+    """ROS parameters of every node of a run (role -> {name: value}).
+
+    A disabled defender runs with an unreachable engagement threshold, so it
+    still answers every frame (with zeros) and the graph is the same.
+    """
+    period = sc["plant.frame_period_s"]
+    lockstep = sc["ros.mode"] == "lockstep"
+    gain = str(sc.resolve("controller.gain_file"))
+    buses = list(sc["attack.buses"])
+    nan_seq = -1
+    if sc["faults.nan_frame_s"] is not None:
+        nan_seq = int(round(sc["faults.nan_frame_s"] / period))
+    grid = {
+        "plant": sc["plant.type"],
+        "pss": sc["plant.pss"],
+        "case_path": str(sc.resolve("plant.case")) if sc["plant.case"] else "",
+        "linear_model_path": str(sc.resolve("plant.model")) if sc["plant.type"] == "linear" else "",
+        "frame_period_s": period,
+        "end_time_s": sc["duration_s"],
+        "realtime": not lockstep,
+        "attack_buses": buses,
+        "inject_nan_seq": nan_seq,
+        "wait_for_start": True,
+        # the plant counts its own matched PMU subscribers: observer, defender, attacker, recorder
+        "min_subscribers": len(PMU_SUBSCRIBERS),
+        "exit_on_finish": True,
+        "status_period_s": 0.25,        # launcher progress and fault timing follow the status
+    }
+    observer = {"gain_file": gain, "frame_period_s": period}
+    defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"]}
+    if not (defender_enabled and sc["controller.enabled"]):
+        defender["threshold_hz"] = 1.0e9          # never engages: commands stay zero
+    mean_s, std_s = sc["delays.mean_ms"] / 1e3, sc["delays.std_ms"] / 1e3
+    max_ms = sc["delays.max_ms"]
+    cms = {"delay_mode": sc["delays.type"], "delay_s": mean_s, "delay_mean_s": mean_s,
+           "delay_std_s": std_s,
+           "delay_max_s": (max_ms / 1e3) if max_ms is not None else mean_s + 3 * std_s,
+           "delay_per": sc["delays.per"], "uncertainty": sc["uncertainty.ev_response"],
+           "uncertainty_per_frame": sc["uncertainty.per_frame"], "seed": sc["uncertainty.seed"],
+           "ev_fleet_mw": sc["ev.fleet_mw"], "resource_cap_mw": sc["ev.resource_cap_mw"]}
+    attacker = {"strategy": sc["attack.type"], "attack_buses": buses,
+                "total_mw": sc["attack.magnitude_mw"], "start_s": sc["attack.start_s"],
+                "stop_s": sc["attack.stop_s"] if sc["attack.stop_s"] is not None else -1.0,
+                "frame_period_s": period}
+    if sc["attack.type"] == "switching":
+        attacker["freq_hz"] = sc["attack.freq_hz"]
+    elif sc["attack.type"] == "dynamic":
+        attacker["linear_model_path"] = str(sc.resolve("attack.model") if sc["attack.model"]
+                                            else sc.resolve("plant.model"))
+    recorder = {"output": str(bag_dir)}
+    out = {"grid_sim": grid, "observer": observer, "defender": defender,
+           "cms_ocpp_bridge": cms, "attacker": attacker, "recorder": recorder}
+    for role in out:
+        out[role].update(sc[f"nodes.{role}"])
+    return out
+
+
+def write_params_file(path: Path, params: dict) -> Path:
+    """A ``--params-file`` applying ``params`` to whatever node the process creates."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False),
+                    encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------- graph
+
+PMU_SUBSCRIBERS = ("observer", "defender", "attacker", "recorder")
+
+
+def expected_graph() -> dict[str, tuple[int, int]]:
+    """{topic: (min publishers, min subscribers)} of a full run, as the launcher sees it.
+
+    The launcher's own endpoints count: it publishes run control and
+    subscribes to the run status.
+    """
+    return {
+        contract.CLOCK.name: (1, 1),               # grid_sim -> recorder
+        contract.PMU.name: (1, len(PMU_SUBSCRIBERS)),
+        contract.STATE_ESTIMATE.name: (1, 2),      # observer -> defender, recorder
+        contract.EV_COMMAND.name: (1, 3),          # defender -> bridge, observer, recorder
+        contract.EV_APPLIED.name: (1, 2),          # bridge -> grid_sim, recorder
+        contract.ATTACK.name: (1, 2),              # attacker -> grid_sim, recorder
+        contract.RUN_CONTROL.name: (1, 2),         # launcher -> grid_sim, recorder
+        contract.RUN_STATUS.name: (1, 2),          # grid_sim -> launcher, recorder
+    }
+
+
+# --------------------------------------------------------------------------- run
+
+@dataclasses.dataclass
+class RunOutcome:
+    """What one run produced.
+
+    Attributes
+    ----------
+    run_dir, bag_dir : Path
+    ok : bool                 reached the end time with every node alive
+    error : str               why not (empty when ok)
+    wall_s : float            wall time from start to finish
+    sim_s : float             sim time reached
+    ready_s : float           discovery wait, wall s
+    state : str               last plant state
+    counters : dict           last plant status counters
+    exits : dict              node -> how it ended
+    pids : dict               node -> pid
+    """
+
+    run_dir: Path
+    bag_dir: Path
+    ok: bool
+    error: str
+    wall_s: float
+    sim_s: float
+    ready_s: float
+    state: str
+    counters: dict
+    exits: dict
+    pids: dict
+
+    @property
+    def rtf(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+
+class Progress:
+    """Sim time / end time on one terminal line (or a line every 10 % when not a tty)."""
+
+    def __init__(self, label: str, end_s: float, stream=None, enabled: bool = True):
+        self.label, self.end_s = label, end_s
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last_draw = 0.0
+        self._last_decile = -1
+        self._t0 = time.monotonic()
+
+    def start(self) -> None:
+        """Measure the real-time factor from now (the plant's start)."""
+        self._t0 = time.monotonic()
+
+    def update(self, sim_s: float) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        wall = now - self._t0
+        rtf = sim_s / wall if wall > 0 else 0.0
+        text = f"[{self.label}] sim {sim_s:6.2f} / {self.end_s:.2f} s  ({rtf:4.1f}x real time)"
+        if self.tty:
+            if now - self._last_draw >= 0.1:
+                self.stream.write("\r" + text)
+                self.stream.flush()
+                self._last_draw = now
+        else:
+            decile = int(10 * sim_s / self.end_s) if self.end_s else 10
+            if decile > self._last_decile:
+                self._last_decile = decile
+                self.stream.write(text + "\n")
+                self.stream.flush()
+
+    def note(self, text: str) -> None:
+        if self.enabled:
+            self.stream.write(("\r" if self.tty else "") + f"[{self.label}] {text}\n")
+            self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def new_run_dir(sc: Scenario, output: str | None = None) -> Path:
+    """``output`` if given, else ``<output_dir>/<name>-<UTC time>`` (made unique)."""
+    if output:
+        p = Path(output)
+    else:
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+        p = Path(sc["output_dir"]) / f"{sc.name}-{stamp}"
+        k = 1
+        while p.exists():
+            p = Path(sc["output_dir"]) / f"{sc.name}-{stamp}-{k}"
+            k += 1
+    if (p / "bag" / "metadata.yaml").exists():
+        raise RunFailed(f"{p} already holds a run; choose another output folder")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def cpu_seconds(group: ProcessGroup) -> dict[str, float]:
+    """User + system CPU seconds of each live node process (empty without psutil)."""
+    try:
+        import psutil
+    except ImportError:
+        return {}
+    out = {}
+    for n in group:
+        if n.alive():
+            try:
+                t = psutil.Process(n.pid).cpu_times()
+                out[n.name] = round(t.user + t.system, 3)
+            except psutil.Error:
+                pass
+    return out
+
+
+def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enabled: bool = True,
+             progress: bool = True, python: str = sys.executable,
+             on_tick: Callable[["RunGraph", ProcessGroup], None] | None = None) -> RunOutcome:
+    """Run the scenario's graph once into ``run_dir``; never raises for a node failure.
+
+    The returned :class:`RunOutcome` says whether the run reached its end.
+    ``on_tick`` is called on every loop turn (tests and fault hooks).
+    """
+    from .rungraph import GraphTimeout, RunGraph
+
+    run_dir = Path(run_dir)
+    bag_dir = run_dir / "bag"
+    params = node_parameters(sc, bag_dir.resolve(), defender_enabled)
+    specs = []
+    order = ["recorder"] + [r for r in NODE_MODULES if r != "recorder"]
+    for role in order:
+        pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role])
+        specs.append(NodeSpec(role, [python, "-m", "evshield.noderun", NODE_MODULES[role],
+                                     "--ros-args", "--params-file", str(pfile.resolve())],
+                              ros_node=ROS_NODE_NAMES[role]))
+    env = ros_env(sc["ros.domain_id"])
+    janitor = ShmJanitor(domain_id=sc["ros.domain_id"])
+    janitor.snapshot()
+    group = ProcessGroup(specs, run_dir / "logs", env)
+    prog = Progress(label, sc["duration_s"], enabled=progress)
+    graph = RunGraph(sc["ros.domain_id"])
+    error, ready_s, t_start, wall = "", 0.0, None, 0.0
+    kill = sc["faults.kill_node"]
+    killed_on_purpose: str | None = None
+    fault: dict | None = None
+    failure_seen: float | None = None
+    failure_sim = 0.0
+    expected = expected_graph()
+    last_exclusive = 0.0
+
+    def check_alive():
+        dead = [n for n in group.dead() if not (n.name == "grid_sim" and graph.state == "finished"
+                                               and n.poll() == 0)]
+        if dead:
+            raise LaunchError("\n".join(n.describe_exit() for n in dead))
+
+    try:
+        group.start()
+        prog.note(f"started {len(specs)} processes in ROS domain {sc['ros.domain_id']} "
+                  f"(logs in {run_dir / 'logs'})")
+        ready_s = graph.wait_ready(expected, sc["ros.startup_timeout_s"], check_alive)
+        graph.wait_state({"waiting", "running", "finished"}, sc["ros.startup_timeout_s"],
+                         check_alive)
+        prog.note(f"graph connected after {ready_s:.2f} s; starting")
+        graph.send("start")
+        t_start = time.monotonic()
+        prog.start()
+        while True:
+            graph.spin(0.05)
+            prog.update(graph.sim_ns / 1e9)
+            if on_tick:
+                on_tick(graph, group)
+            if kill and killed_on_purpose is None and graph.sim_ns / 1e9 >= kill["at_s"]:
+                victim = group[kill["node"]]
+                fault = {"node": victim.name, "pid": victim.pid, "sim_s": graph.sim_ns / 1e9,
+                         "wall_ns": time.time_ns()}
+                victim.signal(signal.SIGKILL)
+                victim.wait(2.0)
+                killed_on_purpose = kill["node"]
+                prog.note(f"fault injection: killed {victim.name} (pid {victim.pid}) at "
+                          f"t = {graph.sim_ns / 1e9:.2f} s")
+            if graph.state in ("finished", "failed"):
+                break
+            if time.monotonic() - last_exclusive > 0.5:
+                graph.check_exclusive(expected)        # another run joined the domain?
+                last_exclusive = time.monotonic()
+            try:
+                check_alive()
+            except LaunchError as exc:
+                # keep recording a little (sim and wall time bounded) so the bag shows how the
+                # other nodes react, then stop
+                if failure_seen is None:
+                    failure_seen = time.monotonic()
+                    failure_sim = graph.sim_ns / 1e9
+                    error = str(exc)
+                    prog.note(f"a node died at t = {failure_sim:.2f} s; recording "
+                              f"{sc['ros.failure_grace_s']:g} s more, then stopping")
+                elif (graph.sim_ns / 1e9 - failure_sim >= sc["ros.failure_grace_s"]
+                      or time.monotonic() - failure_seen > 4 * sc["ros.failure_grace_s"] + 5.0):
+                    break
+        wall = time.monotonic() - t_start
+        if graph.state == "failed" and not error:
+            error = (f"the plant reported failure: {graph.counters.get('note', '')}".strip() +
+                     "\n" + group["grid_sim"].describe_exit())
+    except (LaunchError, GraphTimeout) as exc:
+        error = str(exc)
+    except KeyboardInterrupt:
+        error = "interrupted"
+    finally:
+        # a second Ctrl-C must not interrupt the shutdown and orphan the nodes
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        prog.done()
+        if t_start is not None and wall == 0.0:
+            wall = time.monotonic() - t_start
+        try:
+            graph.send("stop")
+            graph.spin(0.0)
+        except Exception:  # noqa: BLE001 - best effort while shutting down
+            pass
+        cpu = cpu_seconds(group)
+        exits = group.shutdown(SHUTDOWN_ORDER)
+        graph.close()
+        janitor.clean()
+        signal.signal(signal.SIGINT, previous)
+    pids = {n.name: n.pid for n in group}
+    outcome = RunOutcome(run_dir, bag_dir, not error, error, wall, graph.sim_ns / 1e9, ready_s,
+                         graph.state, dict(graph.counters), exits, pids)
+    (run_dir / "run.json").write_text(json.dumps({
+        "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
+        "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
+        "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
+        "killed_on_purpose": killed_on_purpose, "fault": fault, "domain_id": sc["ros.domain_id"],
+        "defender_enabled": defender_enabled}, indent=2) + "\n", encoding="utf-8")
+    return outcome
+
+
+def describe_exits(outcome: RunOutcome) -> str:
+    return ", ".join(f"{k}: {v}" for k, v in outcome.exits.items())
+
+
+__all__ = ["run_once", "node_parameters", "expected_graph", "RunOutcome", "RunFailed",
+           "new_run_dir", "describe_returncode"]

@@ -1,0 +1,80 @@
+"""Bad input to the evshield commands: one clear line on stderr, exit 2, never a traceback."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def evshield(*args, cwd=None):
+    env = dict(os.environ)
+    paths = [str(REPO / p) for p in ("evshield", "offline_synthesis", "attacker_node",
+                                     "observer_node", "defender_node")]
+    env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
+    return subprocess.run([sys.executable, "-m", "evshield.cli", *args], capture_output=True,
+                          text=True, env=env, cwd=cwd, timeout=120)
+
+
+CASES = [
+    ("missing.yaml", None, "run: error: scenario file missing.yaml does not exist"),
+    ("s.yaml", "duration_s: [", "not valid YAML at line"),
+    ("s.yaml", "atack: {}", "unknown key 'atack' (did you mean 'attack'?)"),
+    ("s.yaml", "ros: {domain_id: 999}", "ros.domain_id: must be in 0..101, got 999"),
+    ("s.yaml", "plant: {model: nowhere.npz}", "plant.model:"),
+]
+
+
+@pytest.mark.parametrize("name,text,message", CASES, ids=["missing", "yaml", "key", "domain", "model"])
+def test_run_bad_scenario(tmp_path, name, text, message):
+    if text is not None:
+        (tmp_path / name).write_text(text)
+    p = evshield("run", name, cwd=tmp_path)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_bag_recover_and_info_on_nonsense(tmp_path):
+    p = evshield("bag", "recover", str(tmp_path / "nope"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "does not exist" in p.stderr
+    (tmp_path / "empty").mkdir()
+    p = evshield("bag", "info", str(tmp_path / "empty"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+
+
+def test_replay_bad_rate_and_missing_gain_file(tmp_path):
+    (tmp_path / "bag").mkdir()
+    p = evshield("replay", str(tmp_path / "bag"), "--evaluate", str(tmp_path / "none"))
+    assert p.returncode == 2 and "gain file" in p.stderr and "Traceback" not in p.stderr
+    p = evshield("replay", str(tmp_path / "bag"), "--rate", "0")
+    assert p.returncode == 2 and "--rate must be > 0" in p.stderr
+
+
+def test_schema_and_check(tmp_path):
+    p = evshield("run", "--schema")
+    assert p.returncode == 0 and "`attack.magnitude_mw`" in p.stdout
+
+
+def test_bag_info_hints_at_recover_and_recover_fixes_it(tmp_path):
+    import shutil
+
+    from test_recorder_core import FakeClock, write_frames
+
+    from evshield.recorder_core import BagWriter
+    clock = FakeClock()
+    w = BagWriter(tmp_path / "bag", clock=clock)
+    write_frames(w, clock, 200)
+    shutil.copytree(tmp_path / "bag", tmp_path / "killed")   # what a SIGKILL leaves
+    w.close()
+    p = evshield("bag", "info", str(tmp_path / "killed"))
+    assert p.returncode == 2 and "evshield bag recover" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    p = evshield("bag", "recover", str(tmp_path / "killed"))
+    assert p.returncode == 0 and "recovered" in p.stdout, p.stderr
+    p = evshield("bag", "info", str(tmp_path / "killed"))
+    assert p.returncode == 0 and "/evshield/pmu" in p.stdout

@@ -1,0 +1,94 @@
+"""Process management: ordered shutdown by signal, death reports, shared-memory cleanup."""
+
+import fcntl
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+from evshield.launcher import NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
+
+GRACEFUL = ("import signal, sys, time\n"
+            "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
+            "print('up', flush=True)\n"
+            "while True: time.sleep(0.01)\n")
+STUBBORN = ("import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\nprint('up', flush=True)\n"
+            "while True: time.sleep(0.01)\n")
+CRASH = "import sys\nprint('line 1'); print('something broke', file=sys.stderr); sys.exit(3)\n"
+
+
+def wait_for_line(node, text, timeout=10.0):
+    t0 = time.monotonic()
+    while text not in "\n".join(node.tail(50)):
+        assert time.monotonic() - t0 < timeout, node.tail()
+        time.sleep(0.01)
+
+
+def test_ros_env_sets_domain_and_localhost():
+    env = ros_env(66, {"ROS_LOCALHOST_ONLY": "1", "PATH": "/bin"})
+    assert env["ROS_DOMAIN_ID"] == "66" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "ROS_LOCALHOST_ONLY" not in env and env["PATH"] == "/bin"
+
+
+def test_shutdown_escalates_and_reports(tmp_path):
+    g = ProcessGroup([NodeSpec("nice", [sys.executable, "-c", GRACEFUL]),
+                      NodeSpec("stubborn", [sys.executable, "-c", STUBBORN])],
+                     tmp_path, dict(os.environ))
+    g.start()
+    wait_for_line(g["nice"], "up")
+    wait_for_line(g["stubborn"], "up")
+    out = g.shutdown(["nice"], sigint_s=1.0, sigterm_s=0.5)
+    assert out == {"nice": "stopped by SIGINT", "stubborn": "killed (SIGKILL)"}
+    assert "bye" in g["nice"].tail()
+    assert not g.dead()          # asked to stop: not a failure
+
+
+def test_dead_node_is_described_with_its_log(tmp_path):
+    g = ProcessGroup([NodeSpec("crashy", [sys.executable, "-c", CRASH])], tmp_path, dict(os.environ))
+    g.start()
+    assert g["crashy"].wait(10)
+    assert [n.name for n in g.dead()] == ["crashy"]
+    text = g["crashy"].describe_exit()
+    assert "node crashy" in text and "exited with status 3" in text
+    assert "something broke" in text and "line 1" in text
+    assert describe_returncode(-signal.SIGKILL) == "killed by SIGKILL"
+
+
+def test_shm_janitor_removes_only_new_orphans(tmp_path):
+    old = tmp_path / "fastrtps_old"
+    old.write_bytes(b"x")
+    (tmp_path / "fastrtps_old_el").write_bytes(b"")
+    j = ShmJanitor(tmp_path, domain_id=66)
+    j.snapshot()
+    for name in ("fastrtps_dead", "fastrtps_dead_el", "fastrtps_live", "fastrtps_live_el",
+                 "fastrtps_port23913", "sem.fastrtps_port23913_mutex", "fastrtps_port7411",
+                 "sem.fastrtps_dead_mutex"):
+        (tmp_path / name).write_bytes(b"")
+    held = os.open(tmp_path / "fastrtps_live_el", os.O_RDWR)
+    pid = os.fork()
+    if pid == 0:           # a "live participant" in another process holds its lock
+        fcntl.flock(held, fcntl.LOCK_EX)
+        time.sleep(5)
+        os._exit(0)
+    try:
+        time.sleep(0.2)
+        removed = set(j.clean())
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(held)
+    # domain 66 ports are 7400 + 250*66 = 23900 .. 24149
+    assert removed == {"fastrtps_dead", "fastrtps_dead_el", "sem.fastrtps_dead_mutex",
+                       "fastrtps_port23913", "sem.fastrtps_port23913_mutex"}
+    assert (tmp_path / "fastrtps_old").exists() and (tmp_path / "fastrtps_live").exists()
+    assert (tmp_path / "fastrtps_port7411").exists()      # another domain's port: left alone
+
+
+def test_start_failure_is_a_launch_error(tmp_path):
+    from evshield.launcher import LaunchError
+    g = ProcessGroup([NodeSpec("ghost", ["/nonexistent/binary"])], tmp_path, dict(os.environ))
+    with pytest.raises(LaunchError, match="cannot start ghost"):
+        g.start()

@@ -1,0 +1,83 @@
+"""Run metrics on hand-checkable arrays."""
+
+import numpy as np
+import pytest
+
+from evshield.metrics import (MetricsError, RunMetrics, RunSeries, format_table, ev_usage,
+                              frequency_metrics, reduction, run_metrics)
+
+
+def test_frequency_metrics_by_hand():
+    t = np.arange(5.0)
+    d = np.array([[0, 0], [0.1, -0.4], [-0.2, 0.2], [0.1, 0.0], [0.0, 0.0]])
+    m = frequency_metrics(t, d, ["G1", "G2"], window_s=(1.0, 3.0))
+    assert m.max_abs_hz == pytest.approx([0.2, 0.4])
+    assert m.mean_abs_hz == pytest.approx([(0.1 + 0.2 + 0.1) / 3, (0.4 + 0.2 + 0.0) / 3])
+    assert m.overall_max_hz == pytest.approx(0.4)
+    assert m.overall_mean_hz == pytest.approx(np.mean(m.mean_abs_hz))
+
+
+@pytest.mark.parametrize("args,msg", [
+    (([0, 1], [[0.0]], ["G1"]), "expected shape"),
+    (([], np.zeros((0, 1)), ["G1"]), "no PMU frames"),
+    (([0, 1], [[np.nan], [np.inf]], ["G1"]), "every PMU frame holds NaN"),
+], ids=["shape", "empty", "nan"])
+def test_frequency_metrics_bad_input(args, msg):
+    with pytest.raises(MetricsError, match=msg):
+        frequency_metrics(*args)
+
+
+def test_nan_frames_are_left_out_and_counted():
+    m = frequency_metrics([0, 1, 2], [[0.1], [np.nan], [0.2]], ["G1"])
+    assert m.invalid_frames == 1 and m.frames == 2 and m.overall_max_hz == pytest.approx(0.2)
+
+
+def test_ev_usage_piecewise_constant():
+    # 100 MW on one bus for 36 s, then -50 MW on two buses for 36 s, until t_end = 72
+    t = np.array([0.0, 36.0])
+    p = np.array([[100.0, 0.0], [-50.0, -50.0]])
+    u = ev_usage(t, p, 72.0)
+    assert u.energy_mwh == pytest.approx(100 * 36 / 3600 + 100 * 36 / 3600)
+    assert u.net_energy_mwh == pytest.approx(0.0)
+    assert u.peak_mw == 100.0 and u.peak_bus_mw == 100.0
+    assert ev_usage([], np.zeros((0, 2))).energy_mwh == 0.0
+
+
+def test_reduction_like_the_paper():
+    # paper 4.4: 1.08 Hz -> 0.065 Hz is a 93.98 % reduction
+    base = frequency_metrics([0, 1], [[0, 0], [1.08, 0.5]], ["G1", "G2"])
+    mit = frequency_metrics([0, 1], [[0, 0], [0.065, 0.01]], ["G1", "G2"])
+    r = reduction(mit, base)
+    assert r.max_pct == pytest.approx(100 * (1 - 0.065 / 1.08))
+    assert r.per_gen_max_pct == pytest.approx([100 * (1 - 0.065 / 1.08), 98.0])
+    with pytest.raises(MetricsError, match="names differ"):
+        reduction(mit, frequency_metrics([0], [[0.1]], ["X"]))
+
+
+def series(dev, ev=None):
+    t = np.arange(len(dev)) * 0.01
+    f = 60.0 + np.asarray(dev, float)
+    evp = np.zeros((len(dev), 4)) if ev is None else ev
+    return RunSeries(t, f, ("G1", "G2"), t, evp, ("P3", "Q3", "P4", "Q4"), t, evp,
+                     np.zeros_like(evp, dtype=np.int64), t[:0], np.zeros((0, 1)),
+                     {"missed_deadlines": "3", "state": "finished"}, {})
+
+
+def test_run_metrics_table_and_json(tmp_path):
+    dev = np.zeros((100, 2))
+    dev[50:, 0] = -0.02
+    ev = np.zeros((100, 4))
+    ev[50:, 0] = 10.0   # P3
+    ev[50:, 1] = 99.0   # Q3: not active power
+    base = series(dev * 10)
+    m = run_metrics(series(dev, ev), window_start_s=0.5, baseline=base)
+    assert isinstance(m, RunMetrics) and m.missed_deadlines == 3
+    assert m.ev.peak_mw == 10.0
+    assert m.reduction.max_pct == pytest.approx(90.0)
+    text = format_table(m)
+    assert "G1" in text and "overall" in text and "90.0%" in text and "missed deadlines: 3" in text
+    m.write_json(tmp_path / "m.json", {"scenario": "x"})
+    import json
+    d = json.loads((tmp_path / "m.json").read_text())
+    assert d["reduction_pct"]["max"] == pytest.approx(90.0) and d["scenario"] == "x"
+    assert d["overall"]["max_abs_dev_hz"] == pytest.approx(0.02)

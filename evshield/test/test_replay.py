@@ -1,0 +1,121 @@
+"""Replay timeline and controller re-evaluation on a synthetic bag (no ROS)."""
+
+import sys
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from evshield import contract
+from evshield.recorder_core import BagWriter
+from evshield.replay import ReplayError, build_cores, evaluate, schedule, timeline
+
+pytest.importorskip("observer_node.core")
+pytest.importorskip("defender_node.core")
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+JS = "sensor_msgs/msg/JointState"
+N_GEN, N_X = 10, 4
+N_U = 2 * len(contract.EV_BUSES)
+
+
+@pytest.fixture
+def plain_gain_files(tmp_path, monkeypatch):
+    """Two gain files in the nodes' plain .npz test format (forced even if gainfile exists)."""
+    monkeypatch.setitem(sys.modules, "offline_synthesis.gainfile", None)
+    from observer_node.gains import save_test_gains
+    rng = np.random.default_rng(3)
+    A = -np.eye(N_X) + 0.1 * rng.standard_normal((N_X, N_X))
+    B = 1e-4 * rng.standard_normal((N_X, N_U))
+    C = 0.05 * rng.standard_normal((N_GEN, N_X))
+    L = 0.5 * rng.standard_normal((N_X, N_GEN))
+    K = 50.0 * rng.standard_normal((N_U, N_X))
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    save_test_gains(str(a), K, L, A, B, C, 0.01, controller="a")
+    save_test_gains(str(b), 2 * K, L, A, B, C, 0.01, controller="b")
+    return a, b
+
+
+def stamp(ns):
+    return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def js(seq, ns, values, names, effort):
+    return TS.serialize_cdr(T[JS](header=T["std_msgs/msg/Header"](stamp=stamp(ns), frame_id=str(seq)),
+                                  name=list(names), position=np.asarray(values, float),
+                                  velocity=np.zeros(0), effort=np.asarray(effort, float)), JS)
+
+
+def make_bag(path, gain, n=300):
+    """Frames with a disturbance at frame 100, and the commands gain ``gain`` gives for them."""
+    obs, dfd, _ = build_cores(gain, 0.01, {})
+    gens = [f"G{i}" for i in range(30, 30 + N_GEN)]
+    t = np.arange(n)
+    dev = np.where(t >= 100, 0.08 * np.exp(-(t - 100) / 80.0), 0.0)[:, None] * np.linspace(0.8, 1.2, N_GEN)
+    w = BagWriter(path)
+    w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    w.add_topic(contract.PMU.name, JS)
+    w.add_topic(contract.EV_COMMAND.name, JS)
+    prev = None
+    for seq in range(n):
+        ns = seq * 10_000_000
+        f = 60.0 + dev[seq]
+        stat = np.zeros(N_GEN)
+        if prev is not None:
+            obs.on_command(seq - 1, prev)
+        x = obs.on_frame(seq, f, stat)
+        cmd = dfd.on_pmu(seq, ns, f, stat, N_GEN) or dfd.on_estimate(seq, ns, x)
+        prev = cmd.u
+        log = 10**12 + seq * 3_000_000   # recorded 3.33x faster than real time
+        w.write("/clock", TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](clock=stamp(ns)),
+                                           "rosgraph_msgs/msg/Clock"), log)
+        w.write(contract.PMU.name, js(seq, ns, f, gens, stat), log + 1)
+        w.write(contract.EV_COMMAND.name, js(seq, ns, cmd.u, contract.ev_channel_names(), cmd.flags),
+                log + 2)
+    w.close()
+    return dfd.counters.engagements
+
+
+def test_same_controller_gives_no_difference(tmp_path, plain_gain_files):
+    a, b = plain_gain_files
+    assert make_bag(tmp_path / "bag", a) >= 1
+    ev = evaluate(tmp_path / "bag", a, defender_params={})
+    assert ev.frames == 300 and ev.missing == 0
+    assert ev.max_abs.max() < 1e-12 and ev.engagement_mismatch == 0
+    assert ev.first_engaged_recorded_s == ev.first_engaged_new_s == pytest.approx(1.0)
+    assert "P rms MW" in ev.format() and len(ev.per_bus()) == len(contract.EV_BUSES)
+
+
+def test_other_controller_differs(tmp_path, plain_gain_files):
+    a, b = plain_gain_files
+    make_bag(tmp_path / "bag", a)
+    ev = evaluate(tmp_path / "bag", b, defender_params={})
+    assert ev.max_abs.max() > 0 and ev.controller == "b"
+    d = ev.to_dict()
+    assert d["frames"] == 300 and len(d["per_bus"]) == 19
+    with pytest.raises(ReplayError, match="observer_input"):
+        evaluate(tmp_path / "bag", b, observer_input="maybe")
+
+
+def test_timeline_follows_the_recorded_clock(tmp_path, plain_gain_files):
+    make_bag(tmp_path / "bag", plain_gain_files[0], n=50)
+    entries = timeline(tmp_path / "bag")
+    assert {e.topic for e in entries} == {"/clock", contract.PMU.name, contract.EV_COMMAND.name}
+    pmu = [e for e in entries if e.topic == contract.PMU.name]
+    assert [e.sim_ns for e in pmu] == [k * 10_000_000 for k in range(50)]
+    offsets = [o for o, e in schedule(entries, rate=2.0) if e.topic == contract.PMU.name]
+    assert offsets[-1] == pytest.approx(49 * 0.01 / 2)
+    only = timeline(tmp_path / "bag", include=[contract.PMU.name])
+    assert {e.topic for e in only} == {contract.PMU.name}
+    with pytest.raises(ReplayError, match="rate"):
+        list(schedule(entries, 0.0))
+
+
+def test_timeline_needs_a_clock(tmp_path):
+    w = BagWriter(tmp_path / "bag")
+    w.add_topic(contract.PMU.name, JS)
+    w.write(contract.PMU.name, js(0, 0, [60.0], ["G1"], [0.0]), 1)
+    w.close()
+    with pytest.raises(ReplayError, match="no /clock"):
+        timeline(tmp_path / "bag")

@@ -1,0 +1,124 @@
+"""Scenario validation: defaults, bad-input table, per-node parameters."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from evshield import scenario as scn
+from evshield.session import expected_graph, node_parameters, write_params_file
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_defaults_are_the_paper_attack_1():
+    sc = scn.from_dict({})
+    assert sc["attack.type"] == "static" and sc["attack.magnitude_mw"] == 800.0
+    assert sc["attack.buses"] == [3, 4, 24, 29] and sc["attack.start_s"] == 5.0
+    assert sc["duration_s"] == 30.0 and sc.window_start_s == 5.0
+
+
+def test_default_scenario_file_is_valid():
+    sc = scn.load(REPO / "scenarios" / "default.yaml", check_files=False)
+    assert sc.name == "default" and sc["compare_no_mitigation"] is True
+    assert sc.resolve("controller.gain_file").name == "mixed_robust"
+
+
+BAD = [
+    ({"duration_s": "long"}, r"duration_s: expected a number, got 'long'"),
+    ({"duration_s": 0}, r"duration_s: must be > 0"),
+    ({"ros": {"domain_id": 300}}, r"ros.domain_id: must be in 0..101, got 300"),
+    ({"ros": {"domain_id": 4.5}}, r"ros.domain_id: expected an integer"),
+    ({"ros": {"mode": "lock-step"}}, r"ros.mode: expected one of lockstep, realtime.*did you mean 'lockstep'"),
+    ({"plant": {"type": "andes2"}}, r"plant.type: expected one of linear, andes"),
+    ({"attack": {"buses": [3, 5]}}, r"attack.buses: bus 5 is not a load bus"),
+    ({"attack": {"buses": [3, 3]}}, r"attack.buses: a bus is listed twice"),
+    ({"attack": {"buses": []}}, r"attack.buses: expected a non-empty list"),
+    ({"attack": {"start_s": 40}}, r"attack.start_s \(40\) is not before duration_s"),
+    ({"attack": {"stop_s": 1}}, r"attack.stop_s is not after attack.start_s"),
+    ({"atack": {}}, r"unknown key 'atack' \(did you mean 'attack'\?\)"),
+    ({"attack": {"magnitude": 5}}, r"unknown key 'attack.magnitude' \(did you mean 'attack.magnitude_mw'\?\)"),
+    ({"attack": 5}, r"attack: expected a mapping"),
+    ({"delays": {"std_ms": 2}}, r"delays.std_ms is set but the delay is fixed"),
+    ({"delays": {"type": "gaussian", "mean_ms": 5, "max_ms": 2}}, r"max_ms is below"),
+    ({"compare_no_mitigation": "yes"}, r"compare_no_mitigation: expected true or false"),
+    ({"name": "a b"}, r"name: 'a b' is not allowed"),
+    ({"faults": {"kill_node": {"node": "nobody"}}}, r"faults.kill_node.node: expected one of"),
+    ({"faults": {"kill_node": {"node": "observer", "at_s": 99}}}, r"kill_node.at_s is not before"),
+    ({"nodes": {"defender": {"x": {"y": 1}}}}, r"nodes.defender.x: a ROS parameter must be"),
+    ([1, 2], r"expected a mapping at the top level"),
+]
+
+
+@pytest.mark.parametrize("data,message", BAD, ids=[m.split(":")[0][:30] for _, m in BAD])
+def test_bad_input_is_one_clear_line(data, message):
+    with pytest.raises(scn.ScenarioError, match=message) as info:
+        scn.from_dict(data)
+    assert "\n" not in str(info.value)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(scn.ScenarioError, match="does not exist"):
+        scn.load(tmp_path / "nope.yaml")
+    p = tmp_path / "bad.yaml"
+    p.write_text("attack: [1, 2\n")
+    with pytest.raises(scn.ScenarioError, match=r"not valid YAML at line \d+"):
+        scn.load(p)
+    p.write_text("plant: {type: linear, model: missing.npz}\n")
+    with pytest.raises(scn.ScenarioError, match=r"plant.model: .*missing.npz does not exist"):
+        scn.load(p)
+    p.write_text(f"plant: {{model: {REPO}/offline_synthesis/offline_synthesis/case/ieee39_linear.npz}}\n"
+                 "controller: {gain_file: nothing_here}\n")
+    with pytest.raises(scn.ScenarioError, match=r"controller.gain_file: .*nothing_here does not exist"):
+        scn.load(p)
+
+
+def test_paths_relative_to_the_scenario_and_package_urls(tmp_path):
+    (tmp_path / "m.npz").write_bytes(b"")
+    sc = scn.from_dict({"plant": {"model": "m.npz"}}, tmp_path / "s.yaml", tmp_path)
+    assert sc.resolve("plant.model") == tmp_path / "m.npz"
+    sc = scn.from_dict({})
+    assert sc.resolve("plant.model").parts[-3:] == ("offline_synthesis", "case", "ieee39_linear.npz")
+    with pytest.raises(scn.ScenarioError, match="not importable"):
+        scn.from_dict({"plant": {"model": "package://no_such_pkg/x"}}).resolve("plant.model")
+
+
+def test_with_values_validates():
+    sc = scn.from_dict({})
+    assert sc.with_values(**{"ros.domain_id": 7})["ros.domain_id"] == 7
+    with pytest.raises(scn.ScenarioError, match="domain_id"):
+        sc.with_values(**{"ros.domain_id": -1})
+    with pytest.raises(scn.ScenarioError, match="unknown scenario key"):
+        sc.with_values(**{"nope": 1})
+
+
+def test_node_parameters(tmp_path):
+    sc = scn.from_dict({"duration_s": 12.0, "delays": {"type": "gaussian", "mean_ms": 4, "std_ms": 2},
+                        "faults": {"nan_frame_s": 7.0}, "ros": {"mode": "realtime"},
+                        "nodes": {"defender": {"threshold_hz": 0.02}}})
+    p = node_parameters(sc, tmp_path / "bag")
+    assert p["grid_sim"]["end_time_s"] == 12.0 and p["grid_sim"]["realtime"] is True
+    assert p["grid_sim"]["inject_nan_seq"] == 700
+    assert p["cms_ocpp_bridge"]["delay_mode"] == "gaussian"
+    assert p["cms_ocpp_bridge"]["delay_mean_s"] == pytest.approx(0.004)
+    assert p["cms_ocpp_bridge"]["delay_max_s"] == pytest.approx(0.010)
+    assert p["defender"]["threshold_hz"] == 0.02            # pass-through override
+    assert p["attacker"]["total_mw"] == 800.0 and p["attacker"]["stop_s"] == -1.0
+    off = node_parameters(sc.with_values(**{"nodes.defender": {}}), tmp_path / "bag",
+                          defender_enabled=False)
+    assert off["defender"]["threshold_hz"] > 1e6             # never engages
+    f = write_params_file(tmp_path / "p" / "grid.yaml", p["grid_sim"])
+    assert yaml.safe_load(f.read_text())["/**"]["ros__parameters"]["end_time_s"] == 12.0
+
+
+def test_expected_graph_covers_the_data_flow():
+    g = expected_graph()
+    assert g["/evshield/pmu"] == (1, 4) and g["/evshield/ev_command"] == (1, 3)
+    assert all(pub >= 1 and sub >= 1 for pub, sub in g.values())
+    assert g["/clock"] == (1, 1)          # the recorder; the launcher follows the run status
+
+
+def test_schema_markdown_lists_every_key():
+    md = scn.schema_markdown()
+    for f in scn.FIELDS:
+        assert f"`{f.path}`" in md

@@ -1,0 +1,81 @@
+"""Faults on the full graph: an observer killed mid-run, an injected NaN PMU frame."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from itest_support import Bag, explain, run_evshield, scenario
+
+from evshield import contract
+
+
+def test_observer_killed_defender_holds_and_launcher_reports(tmp_path, domain_id, real_gains):
+    sc = scenario(domain_id, real_gains, faults__kill_node={"node": "observer", "at_s": 8.0})
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet")
+    # the launcher stops the run and names the node, how it died and its last log lines
+    assert proc.returncode == 1, explain(proc, run_dir)
+    assert "node observer" in proc.stderr and "SIGKILL" in proc.stderr, proc.stderr
+    assert "last log lines" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) < 60
+    run = json.loads((run_dir / "run.json").read_text())
+    assert run["killed_on_purpose"] == "observer" and not run["ok"]
+
+    bag = Bag(run_dir / "bag")
+    cmds = bag.commands()
+    t_kill = run["fault"]["sim_s"]
+    assert 8.0 <= t_kill < 8.5
+    after = [c for c in cmds if c.stamp_ns / 1e9 > t_kill + 0.05]
+    assert len(after) > 50, "the graph stopped with the observer: nothing to judge"
+    held = [i for i, c in enumerate(cmds) if c.stamp_ns / 1e9 >= t_kill
+            and int(c.flags[0]) & contract.CMD_HOLD]
+    assert held, "the defender never flagged HOLD after the observer died"
+    first = held[0]
+    last_good = cmds[first - 1]
+    tail = cmds[first:]
+    assert tail[0].stamp_ns / 1e9 - t_kill < 0.1, "HOLD came late"
+    assert np.array_equal(tail[0].values, last_good.values)      # held ...
+    for c in tail:
+        assert np.all(np.isfinite(c.values))
+        assert int(c.flags[0]) & contract.CMD_HOLD, f"frame {c.seq} not flagged HOLD"
+    mags = np.array([np.abs(c.values).max() for c in tail])
+    assert np.all(np.diff(mags) <= 1e-9), "the command grew after the observer died"
+    assert mags[-1] < 1e-9 or mags[-1] < mags[0]                  # ... then ramped down
+    seq, _, f = bag.pmu()
+    assert np.all(np.isfinite(f)) and seq.max() > 850
+
+
+def test_nan_frame_never_reaches_the_bridge_or_the_plant(tmp_path, domain_id, real_gains):
+    sc = scenario(domain_id, real_gains, faults__nan_frame_s=7.0, duration_s=10.0)
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet")
+    assert proc.returncode == 0, explain(proc, run_dir)
+    bag = Bag(run_dir / "bag")
+    seq, _, f = bag.pmu()
+    bad = np.flatnonzero(~np.isfinite(f).all(axis=1))
+    assert list(seq[bad]) == [700], "the NaN frame was not injected"
+    cmds = {c.seq: c for c in bag.commands()}
+    assert len(cmds) == 1001
+    assert all(np.all(np.isfinite(c.values)) for c in cmds.values())
+    assert int(cmds[700].flags[0]) & contract.CMD_HOLD
+    assert np.array_equal(cmds[700].values, cmds[699].values)     # held
+    applied = bag.applied()
+    assert len(applied) == 1001 and all(np.all(np.isfinite(a.values)) for a in applied)
+    # the plant stayed finite after the bad frame, and the run had no missed deadline
+    assert np.all(np.isfinite(f[seq > 700]))
+    assert json.loads((run_dir / "metrics.json").read_text())["missed_deadlines"] == 0
+
+
+def test_node_dying_at_start_stops_the_run_with_its_log(tmp_path, domain_id, linear_model):
+    """A corrupt gain file: observer and defender exit at start; the launcher names them."""
+    bad = tmp_path / "corrupt.npz"
+    bad.write_bytes(b"this is not a gain file")
+    sc = scenario(domain_id, bad)
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet", timeout=180)
+    assert proc.returncode == 1, explain(proc, run_dir)
+    assert "stopped: node observer" in proc.stderr or "stopped: node defender" in proc.stderr, \
+        proc.stderr
+    assert "exited with status" in proc.stderr and "last log lines" in proc.stderr
+    assert "corrupt.npz" in proc.stderr           # the node's own error line is quoted
+    assert "Traceback" not in proc.stderr.split("last log lines")[0]
+    run = __import__("json").loads((run_dir / "run.json").read_text())
+    assert run["state"] in ("waiting", "") and not run["ok"]
