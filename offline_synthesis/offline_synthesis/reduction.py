@@ -19,7 +19,7 @@ import scipy.linalg
 import slycot
 
 from .errors import DimensionError, SynthesisError
-from .linear import LinearModel, as_matrix, c2d_zoh
+from .linear import LinearModel, c2d_zoh
 
 
 @dataclasses.dataclass(frozen=True)

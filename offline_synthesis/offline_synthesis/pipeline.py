@@ -1,0 +1,134 @@
+"""Full-order model -> verified gain file: reduce, observe, synthesize, verify, margins."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from .errors import SynthesisError
+from .gainfile import GainFile
+from .linear import LinearModel
+from .lmi import SynthesisOptions, synthesize
+from .margins import disk_margins
+from .observer import discrete_observer, lqr_observer
+from .reduction import balanced_truncation, energy_share, step_response_error
+from .verify import verify_gain
+
+#: Default PMU frequency-measurement noise (rms), Hz, for the observer weight R.
+PMU_NOISE_HZ = 1e-3
+
+
+def design_controller(full_model: LinearModel, controller: str = "mixed", robust: bool = True,
+                      order: int = 30, frame_period_s: float = 0.01, case_hash: str = "",
+                      options: SynthesisOptions | None = None, observer_Q=None, observer_R=None,
+                      margins: bool | None = None, n_draws: int = 200, seed: int = 0,
+                      progress: Callable[[str], None] | None = None) -> GainFile:
+    """Design, verify and package one controller.
+
+    Parameters
+    ----------
+    full_model : LinearModel
+        Full-order, Hurwitz grid model (units of :mod:`linear`).
+    controller : {'h2', 'hinf', 'mixed'}
+    robust : bool
+        Robust against per-channel input-gain uncertainty ``options.eps``.
+    order : int, optional
+        Reduced order (default 30).
+    frame_period_s : float, optional
+        PMU frame period for the discrete observer, seconds (default 0.01).
+    case_hash : str, optional
+        Identifier of the grid case, stored in the sidecar.
+    options : SynthesisOptions, optional
+    observer_Q, observer_R : array_like, optional
+        Observer weights.  Defaults: ``Q = I`` (balanced reduced states) and
+        ``R = (1e-3 Hz)^2 I`` (1 mHz rms PMU frequency noise).  The identity
+        default of :func:`observer.lqr_observer` (``R = 1 Hz^2``) gives an
+        observer so slow that on the IEEE-39 model the observer-based loop
+        attenuated the worst attack response by 0.5 % instead of 12x.
+    margins : bool, optional
+        Compute disk margins (default: for robust designs only).
+    n_draws, seed : int, optional
+        Monte-Carlo draws per level and seed for the verification.
+    progress : callable(str), optional
+        Receives one line per stage.
+
+    Returns
+    -------
+    GainFile
+        Not yet written; see :func:`gainfile.save_gain_file`.
+
+    Raises
+    ------
+    SynthesisError
+        If any step fails or any verification check fails (the message lists
+        the failures).
+    """
+    say = progress or (lambda msg: None)
+    opts = options or SynthesisOptions()
+    timings = {}
+
+    t = time.perf_counter()
+    say(f"reduce: balanced truncation {full_model.n_states} -> {order} states")
+    red = balanced_truncation(full_model, order)
+    share = float(energy_share(red.hsv, order)[0])
+    share2 = float(energy_share(red.hsv, order, squared=True)[0])
+    step = step_response_error(full_model, red.reduced)
+    timings["reduction_s"] = time.perf_counter() - t
+    say(f"reduce: kept {100 * share:.2f} % of the HSV sum ({100 * share2:.3f} % of squares), "
+        f"step error {100 * step.worst:.1f} % (worst attack channel)")
+
+    t = time.perf_counter()
+    model = red.reduced
+    Q_obs = np.eye(order) if observer_Q is None else observer_Q
+    R_obs = PMU_NOISE_HZ**2 * np.eye(model.n_outputs) if observer_R is None else observer_R
+    L = lqr_observer(model.A, model.C, Q_obs, R_obs)
+    obs = discrete_observer(model.A, model.B, model.C, L, frame_period_s)
+    timings["observer_s"] = time.perf_counter() - t
+    say(f"observer: A - L C abscissa {np.max(np.linalg.eigvals(model.A - L @ model.C).real):.3f} "
+        f"1/s, frame {frame_period_s * 1e3:g} ms")
+
+    say(f"synthesize: {controller}{' robust' if robust else ''} ({opts.solver})")
+    res = synthesize(model, controller, robust, opts)
+    timings["synthesis_s"] = res.solve_time_s + res.setup_time_s
+    say(f"synthesize: {res.status} in {res.solve_time_s:.1f} s, gamma2={res.gamma2}, "
+        f"rho={res.rho}, ||K||={np.linalg.norm(res.K, 2):.3g}")
+
+    t = time.perf_counter()
+    say("verify: design model, Monte Carlo, full-order observer loop")
+    ver = verify_gain(model, res.K, res, full_model=full_model, L=L,
+                      frame_period_s=frame_period_s, n_draws=n_draws, seed=seed)
+    timings["verification_s"] = time.perf_counter() - t
+    if not ver.passed:
+        raise SynthesisError(f"{controller}{' robust' if robust else ''}: verification failed: "
+                             + "; ".join(ver.failures))
+    say(f"verify: passed (abscissa {ver.spectral_abscissa:.3f}, full loop "
+        f"{ver.full_loop_abscissa:.3f} 1/s, sampled radius {ver.discrete_loop_radius:.5f})")
+
+    table = None
+    if margins if margins is not None else robust:
+        t = time.perf_counter()
+        say("margins: disk margins at the plant input")
+        table = disk_margins(model.A, model.B, res.K, input_names=model.input_names)
+        timings["margins_s"] = time.perf_counter() - t
+        say("margins:\n" + table.format())
+
+    return GainFile(
+        K=res.K, L=L, Ar=model.A, Br=model.B, Bdr=model.Bd, Cr=model.C, T=red.T, Ti=red.Ti,
+        Ad_obs=obs.Ad, Bd_obs=obs.Bd, Ld_obs=obs.Ld, frame_period_s=float(frame_period_s),
+        controller=res.controller, robust=res.robust, order=int(order), eps=res.eps,
+        lam=res.lam, M=res.M, r_weight=res.r_weight, case_hash=str(case_hash),
+        model_digest=full_model.digest(), solver=res.solver, status=res.status,
+        gamma2=res.gamma2, rho=res.rho, alpha=res.alpha, verification=ver.to_dict(),
+        margins=None if table is None else table.to_dict(),
+        input_names=model.input_names, output_names=model.output_names,
+        disturbance_names=model.disturbance_names,
+        extra={"timings_s": timings, "hsv_share": share, "hsv_share_squared": share2,
+               "step_error_relative_rms": step.relative_rms.tolist(),
+               "reduction_error_bound": red.error_bound, "residuals": res.residuals,
+               "gamma2_open_loop": res.gamma2_open_loop, "rho_open_loop": res.rho_open_loop,
+               "hinf_effort": res.hinf_effort, "n_solves": res.n_solves,
+               "observer": "lqr_observer Q=I R=(1 mHz)^2 I" if observer_Q is None and
+               observer_R is None else "lqr_observer custom Q/R",
+               "observer_abscissa": float(np.max(np.linalg.eigvals(model.A - L @ model.C).real))})
