@@ -67,8 +67,11 @@ def test_nan_frame_never_reaches_the_bridge_or_the_plant(tmp_path, domain_id, re
 
 def test_node_dying_at_start_stops_the_run_with_its_log(tmp_path, domain_id, linear_model):
     """A corrupt gain file: observer and defender exit at start; the launcher names them."""
+    from importlib import resources
+    good = resources.files("offline_synthesis") / "gains" / "mixed_robust.json"
+    (tmp_path / "corrupt.json").write_text(good.read_text())   # a valid sidecar ...
     bad = tmp_path / "corrupt.npz"
-    bad.write_bytes(b"this is not a gain file")
+    bad.write_bytes(b"this is not a gain file")                 # ... for damaged arrays
     sc = scenario(domain_id, bad)
     proc, run_dir = run_evshield(sc, tmp_path, "--quiet", timeout=180)
     assert proc.returncode == 1, explain(proc, run_dir)

@@ -20,7 +20,7 @@ from rclpy.node import Node
 
 from evshield import rosnode as ru
 from .core import Defender, DefenderConfig, DefenderError
-from .gains import load_gains
+from offline_synthesis.gainfile import load_gain_file
 
 
 class DefenderNode(Node):
@@ -60,7 +60,7 @@ class DefenderNode(Node):
             release_command_mw=release_command_mw, hold_time_s=hold_time_s, ramp_time_s=ramp_time_s,
             hold_frames=hold_frames, stale_frames=stale_frames, max_age_frames=max_age_frames,
             f_min_hz=f_min_hz, f_max_hz=f_max_hz)
-        g = load_gains(gain_file)
+        g = load_gain_file(gain_file)
         disarm = ""
         if expected_case_hash and g.case_hash != expected_case_hash:
             disarm = f"gain file is for case {g.case_hash[:12]}, expected {expected_case_hash[:12]}"

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 from .cmd_model import linearized, progress
 
 CONTROLLERS = ("h2", "hinf", "mixed")
-#: Where the committed gain files live (package data of offline_synthesis).
-GAINS_DIR = Path(str(resources.files("offline_synthesis") / "gains"))
 
 
 def add_parser(sub) -> None:
@@ -17,13 +14,14 @@ def add_parser(sub) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--controller", choices=CONTROLLERS)
     which.add_argument("--all-robust", action="store_true",
-                       help="regenerate the three robust gains committed under offline_synthesis/gains/")
+                       help="the three robust gains, as committed under "
+                            "offline_synthesis/offline_synthesis/gains/ (give that folder as --out)")
     p.add_argument("--robust", action="store_true",
                    help="robust to EV-feedback uncertainty dB = H F E2 (equations 36, 38, 45-46)")
     p.add_argument("--order", type=int, default=30, help="reduced model order (Hankel truncation)")
     p.add_argument("--frame-period-s", type=float, default=0.01, help="PMU frame period, s")
     p.add_argument("--case", default=None, help="ANDES case file (default: the project's case)")
-    p.add_argument("--out", default=None, metavar="PATH",
+    p.add_argument("--out", required=True, metavar="PATH",
                    help="gain file stem (writes PATH.npz and PATH.json); with --all-robust: a folder")
     p.set_defaults(func=main)
 
@@ -32,11 +30,9 @@ def main(args) -> int:
     from offline_synthesis.gainfile import save_gain_file
     from offline_synthesis.pipeline import design_controller
 
-    if args.controller and not args.out:
-        raise ValueError("--out PATH is required with --controller")
     if args.order < 1:
         raise ValueError(f"--order must be positive, got {args.order}")
-    jobs = ([(c, True, Path(args.out or GAINS_DIR) / f"{c}_robust") for c in CONTROLLERS]
+    jobs = ([(c, True, Path(args.out) / f"{c}_robust") for c in CONTROLLERS]
             if args.all_robust else [(args.controller, args.robust, Path(args.out))])
     progress("loading the ANDES case and linearizing")
     grid, model = linearized(args.case)

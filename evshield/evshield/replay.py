@@ -258,10 +258,10 @@ def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: d
     """The observer and defender cores for ``gain_file``, configured like the nodes build them."""
     from defender_node.core import Defender, DefenderConfig
     from observer_node.core import ObserverMatrices, StateObserver
-    from observer_node.gains import load_gains
+    from offline_synthesis.gainfile import load_gain_file
 
     dp = dict(defender_params or {})
-    g = load_gains(str(gain_file))
+    g = load_gain_file(gain_file)
     if abs(g.frame_period_s - frame_period_s) > 1e-9:
         raise ReplayError(f"gain file is for frames of {g.frame_period_s} s, the bag's frames "
                           f"are {frame_period_s} s apart")

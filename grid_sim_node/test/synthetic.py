@@ -54,19 +54,38 @@ def make_gains(model, r_weight: float = 1e-6):
     return K, L
 
 
-def write_files(directory, frame_period_s: float = 0.01):
-    """Write ``model.npz`` and ``gains.npz`` (plain test gain format) into ``directory``."""
-    import sys
-    from pathlib import Path
+def save_gains(stem, K, L, A, B, C, frame_period_s: float = 0.01, case_hash: str = "synthetic",
+               controller: str = "synthetic"):
+    """Write a real gain file (``offline_synthesis.gainfile``) for a full-order synthetic design.
 
-    here = Path(__file__).resolve().parents[2]
-    sys.path.insert(0, str(here / "observer_node"))
-    from observer_node.gains import save_test_gains
+    The "reduced" model is the model itself (T = I); verification figures are empty.
+    """
+    from offline_synthesis.gainfile import GainFile, save_gain_file
+    from offline_synthesis.observer import discrete_observer
+
+    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
+    n, m = B.shape
+    obs = discrete_observer(A, B, C, L, frame_period_s)
+    gain = GainFile(
+        K=np.asarray(K, float), L=np.asarray(L, float), Ar=A, Br=B,
+        Bdr=np.zeros((n, len(ATTACK_BUSES))), Cr=C, T=np.eye(n), Ti=np.eye(n), Ad_obs=obs.Ad,
+        Bd_obs=obs.Bd, Ld_obs=obs.Ld, frame_period_s=float(frame_period_s), controller=controller,
+        robust=False, order=n, eps=0.0, lam=None, M=0.0, r_weight=0.0, case_hash=case_hash,
+        model_digest="", solver="test", status="test", gamma2=None, rho=None, alpha=None,
+        verification={}, margins=None,
+        input_names=tuple(f"{pq}_EV{b}_{u}" for b in EV_BUSES for pq, u in (("P", "MW"), ("Q", "Mvar")))[:m],
+        output_names=tuple(f"df_G{i}_Hz" for i in range(C.shape[0])),
+        disturbance_names=tuple(f"P_ATK{b}_MW" for b in ATTACK_BUSES))
+    return save_gain_file(stem, gain)[0]
+
+
+def write_files(directory, frame_period_s: float = 0.01):
+    """Write ``model.npz`` and the gain file ``gains`` (.npz + .json) into ``directory``."""
+    from pathlib import Path
 
     directory = Path(directory)
     model = make_model()
     K, L = make_gains(model)
     model.save(directory / "model.npz")
-    save_test_gains(str(directory / "gains.npz"), K, L, model.A, model.B, model.C, frame_period_s,
-                    case_hash="synthetic")
-    return directory / "model.npz", directory / "gains.npz"
+    gains = save_gains(directory / "gains", K, L, model.A, model.B, model.C, frame_period_s)
+    return directory / "model.npz", gains

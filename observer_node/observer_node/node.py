@@ -23,7 +23,7 @@ from rclpy.node import Node
 
 from evshield import rosnode as ru
 from .core import ObserverError, ObserverMatrices, StateObserver
-from .gains import load_gains
+from offline_synthesis.gainfile import load_gain_file
 
 
 class ObserverNode(Node):
@@ -41,7 +41,7 @@ class ObserverNode(Node):
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
         if not gain_file:
             raise ObserverError("parameter gain_file is required")
-        g = load_gains(gain_file, expected_case_hash)
+        g = load_gain_file(gain_file, expected_case_hash or None)
         if abs(g.frame_period_s - frame_period_s) > 1e-9:
             raise ObserverError(f"gain file is for frames of {g.frame_period_s} s, "
                                 f"frame_period_s is {frame_period_s} s")

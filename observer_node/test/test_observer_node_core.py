@@ -11,7 +11,8 @@ import synthetic  # noqa: E402
 
 from evshield import contract as ct  # noqa: E402
 from observer_node.core import ObserverError, ObserverMatrices, StateObserver  # noqa: E402
-from observer_node.gains import GainError, load_gains, save_test_gains  # noqa: E402
+from offline_synthesis.gainfile import load_gain_file  # noqa: E402
+from offline_synthesis.errors import GainFileError  # noqa: E402
 from offline_synthesis.linear import c2d_zoh  # noqa: E402
 
 DT = 0.01
@@ -100,14 +101,13 @@ def test_missing_command_holds_the_last_and_counts(setup):
 def test_gain_file_roundtrip_and_case_check(tmp_path, setup):
     model, _ = setup
     K, L = synthetic.make_gains(model)
-    p = str(tmp_path / "g.npz")
-    save_test_gains(p, K, L, model.A, model.B, model.C, DT, case_hash="abc")
-    g = load_gains(p, "abc")
+    p = synthetic.save_gains(tmp_path / "g", K, L, model.A, model.B, model.C, DT, case_hash="abc")
+    g = load_gain_file(p, "abc")
     np.testing.assert_array_equal(g.K, K)
-    with pytest.raises(GainError, match="expected"):
-        load_gains(p, "other")
-    with pytest.raises(GainError):
-        load_gains(str(tmp_path / "missing.npz"))
+    with pytest.raises(GainFileError, match="case"):
+        load_gain_file(p, "other")
+    with pytest.raises(GainFileError):
+        load_gain_file(str(tmp_path / "missing.npz"))
 
 
 def test_bad_matrices():

@@ -12,7 +12,7 @@ from offline_synthesis.gainfile import GainFile, load_gain_file, save_gain_file
 from offline_synthesis.lmi import SynthesisOptions
 from offline_synthesis.pipeline import design_controller
 
-from conftest import synthetic_model
+from synthetic_systems import synthetic_model
 
 R, N, M, P, Q = 4, 7, 6, 3, 2
 

@@ -16,7 +16,7 @@ IDS = [f"{c}-{'robust' if r else 'nominal'}" for c, r in CASES]
 
 @pytest.fixture(scope="module")
 def model():
-    from conftest import synthetic_model
+    from synthetic_systems import synthetic_model
     return synthetic_model(n=10, m=6, q=2, p=3, seed=1)
 
 

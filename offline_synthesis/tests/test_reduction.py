@@ -9,7 +9,7 @@ from offline_synthesis.errors import SynthesisError
 from offline_synthesis.reduction import (balanced_truncation, energy_share,
                                          hankel_singular_values, step_response_error)
 
-from conftest import synthetic_model
+from synthetic_systems import synthetic_model
 
 
 def test_hsv_matches_slycot_ab13ad(medium_model):

@@ -15,7 +15,7 @@ from offline_synthesis.reduction import balanced_truncation
 from offline_synthesis.verify import (closed_loop_h2, closed_loop_hinf, observer_loop_matrix,
                                       verify_gain)
 
-from conftest import synthetic_model
+from synthetic_systems import synthetic_model
 
 
 @pytest.fixture(scope="module")

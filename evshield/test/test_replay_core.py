@@ -1,6 +1,7 @@
 """Replay timeline and controller re-evaluation on a synthetic bag (no ROS)."""
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,19 +22,19 @@ N_U = 2 * len(contract.EV_BUSES)
 
 
 @pytest.fixture
-def plain_gain_files(tmp_path, monkeypatch):
-    """Two gain files in the nodes' plain .npz test format (forced even if gainfile exists)."""
-    monkeypatch.setitem(sys.modules, "offline_synthesis.gainfile", None)
-    from observer_node.gains import save_test_gains
+def gain_files(tmp_path):
+    """Two full-order gain files (K and 2 K) for a synthetic plant."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "grid_sim_node" / "test"))
+    import synthetic
+
     rng = np.random.default_rng(3)
     A = -np.eye(N_X) + 0.1 * rng.standard_normal((N_X, N_X))
     B = 1e-4 * rng.standard_normal((N_X, N_U))
     C = 0.05 * rng.standard_normal((N_GEN, N_X))
     L = 0.5 * rng.standard_normal((N_X, N_GEN))
     K = 50.0 * rng.standard_normal((N_U, N_X))
-    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    save_test_gains(str(a), K, L, A, B, C, 0.01, controller="a")
-    save_test_gains(str(b), 2 * K, L, A, B, C, 0.01, controller="b")
+    a = synthetic.save_gains(tmp_path / "a", K, L, A, B, C, 0.01, controller="a")
+    b = synthetic.save_gains(tmp_path / "b", 2 * K, L, A, B, C, 0.01, controller="b")
     return a, b
 
 
@@ -77,8 +78,8 @@ def make_bag(path, gain, n=300):
     return dfd.counters.engagements
 
 
-def test_same_controller_gives_no_difference(tmp_path, plain_gain_files):
-    a, b = plain_gain_files
+def test_same_controller_gives_no_difference(tmp_path, gain_files):
+    a, b = gain_files
     assert make_bag(tmp_path / "bag", a) >= 1
     ev = evaluate(tmp_path / "bag", a, defender_params={})
     assert ev.frames == 300 and ev.missing == 0
@@ -87,8 +88,8 @@ def test_same_controller_gives_no_difference(tmp_path, plain_gain_files):
     assert "P rms MW" in ev.format() and len(ev.per_bus()) == len(contract.EV_BUSES)
 
 
-def test_other_controller_differs(tmp_path, plain_gain_files):
-    a, b = plain_gain_files
+def test_other_controller_differs(tmp_path, gain_files):
+    a, b = gain_files
     make_bag(tmp_path / "bag", a)
     ev = evaluate(tmp_path / "bag", b, defender_params={})
     assert ev.max_abs.max() > 0 and ev.controller == "b"
@@ -98,8 +99,8 @@ def test_other_controller_differs(tmp_path, plain_gain_files):
         evaluate(tmp_path / "bag", b, observer_input="maybe")
 
 
-def test_timeline_follows_the_recorded_clock(tmp_path, plain_gain_files):
-    make_bag(tmp_path / "bag", plain_gain_files[0], n=50)
+def test_timeline_follows_the_recorded_clock(tmp_path, gain_files):
+    make_bag(tmp_path / "bag", gain_files[0], n=50)
     entries = timeline(tmp_path / "bag")
     assert {e.topic for e in entries} == {"/clock", contract.PMU.name, contract.EV_COMMAND.name}
     pmu = [e for e in entries if e.topic == contract.PMU.name]
