@@ -16,7 +16,9 @@ COMMANDS = ("model", "synthesize", "run", "replay", "bag", "study")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="evshield", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="evshield", description="EV-Shield: EV-based robust mitigation of load-altering attacks "
+        "on the New England 39-bus grid (offline synthesis, ROS 2 control room, studies)")
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
         try:

@@ -63,7 +63,6 @@ def main(args) -> int:
         return 0
 
     from . import metrics as mt
-    from . import plots
     from .session import new_run_dir, run_once
 
     def terminate(signum, frame):
@@ -93,32 +92,52 @@ def main(args) -> int:
 
     # results from whatever the bags hold (also after a failure: what was recorded)
     try:
-        series = mt.load_series(out.bag_dir)
-        bseries = mt.load_series(base.bag_dir) if base is not None and base.ok else None
-        m = mt.run_metrics(series, sc.window_start_s, bseries)
+        m = write_results(sc, run_dir, out, base)
     except (mt.MetricsError, OSError, ValueError, RuntimeError) as exc:
         if not failures:        # after a failure the reason was printed above
             print(f"evshield run: error: no results from {out.bag_dir}: {exc}", file=sys.stderr)
         return 1
+    print()
+    print(f"{sc.name}: {sc['plant.type']} plant, {sc['attack.type']} attack "
+          f"{sc['attack.magnitude_mw']:g} MW on buses {sc['attack.buses']} at "
+          f"{sc['attack.start_s']:g} s, {controller_label(sc)}, {sc['ros.mode']}")
+    print(mt.format_table(m))
+    print(f"wall {out.wall_s:.1f} s for {out.sim_s:.2f} s simulated ({out.rtf:.1f}x real time)")
+    print(f"results: {run_dir / 'metrics.json'}, {run_dir / 'frequencies.png'}, bag {out.bag_dir}")
+    return 1 if failures else 0
+
+
+def controller_label(sc: scn.Scenario) -> str:
+    """'controller mixed_robust' or 'defender disabled'."""
+    return ("defender disabled" if not sc["controller.enabled"] else
+            f"controller {Path(sc['controller.gain_file']).name}")
+
+
+def write_results(sc: scn.Scenario, run_dir: Path, out, base=None, baseline_series=None):
+    """Metrics JSON and the frequency PNG of a finished run; returns its RunMetrics.
+
+    ``base`` is the no-mitigation RunOutcome (or pass its loaded
+    ``baseline_series``); the reduction is computed against it.
+    """
+    from . import metrics as mt
+    from . import plots
+
+    series = mt.load_series(out.bag_dir)
+    bseries = baseline_series
+    if bseries is None and base is not None and base.ok:
+        bseries = mt.load_series(base.bag_dir)
+    m = mt.run_metrics(series, sc.window_start_s, bseries)
     extra = {"scenario": sc.name, "run_dir": str(run_dir), "ok": out.ok,
              "error": out.error, "wall_s": out.wall_s, "rtf": out.rtf,
              "discovery_s": out.ready_s}
     m.write_json(run_dir / "metrics.json", extra)
-    ctl = "defender disabled" if not sc["controller.enabled"] else \
-        f"controller {Path(sc['controller.gain_file']).name}"
     title = (f"Generator frequency - {sc['attack.type']} attack "
-             f"{sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s, {ctl}")
+             f"{sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s, "
+             f"{controller_label(sc)}")
     ev_total = (series.ev_t_s, series.ev_p_mw.sum(axis=1)) if series.ev_t_s.size else None
     plots.frequency_figure(
         run_dir / "frequencies.png", series.t_s, series.f_hz, series.gen_names, title=title,
         baseline=(bseries.t_s, bseries.f_hz) if bseries is not None else None,
         baseline_title="same attack, no mitigation",
         attack_s=sc["attack.start_s"] if sc["attack.type"] != "none" else None, ev=ev_total)
-    print()
-    print(f"{sc.name}: {sc['plant.type']} plant, {sc['attack.type']} attack "
-          f"{sc['attack.magnitude_mw']:g} MW on buses {sc['attack.buses']} at "
-          f"{sc['attack.start_s']:g} s, {ctl}, {sc['ros.mode']}")
-    print(mt.format_table(m))
-    print(f"wall {out.wall_s:.1f} s for {out.sim_s:.2f} s simulated ({out.rtf:.1f}x real time)")
-    print(f"results: {run_dir / 'metrics.json'}, {run_dir / 'frequencies.png'}, bag {out.bag_dir}")
-    return 1 if failures else 0
+    return m

@@ -1,0 +1,53 @@
+"""``evshield study cases``: case studies 1-4 and the non-attack events, through the ROS graph."""
+
+from __future__ import annotations
+
+import datetime as dt
+import sys
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("study", help="run a study through the ROS graph and write its report")
+    p.add_argument("which", choices=("cases",), help="cases: case studies 1-4 and events")
+    p.add_argument("--quick", action="store_true",
+                   help="a subset (attacks 1 and 3, with and without the mixed controller, 15 s)")
+    p.add_argument("--out", default=None, help="report folder (default reports/<date>-cases)")
+    p.add_argument("--switching-hz", type=float, default=None,
+                   help="skip the reconnaissance run and switch at this frequency, Hz")
+    p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
+    p.add_argument("--base", default="scenarios/cases/base.yaml",
+                   help="the common scenario the rows override (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no per-run progress line")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from . import studies as st
+
+    out_dir = Path(args.out or f"reports/{dt.date.today().isoformat()}-cases").resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = st.base_scenario(Path(args.base))
+    cases = st.case_list()
+    keys = set(st.QUICK) if args.quick else set(args.only or [c.key for c in cases])
+    unknown = keys - {c.key for c in cases}
+    if unknown:
+        raise ValueError(f"unknown rows {sorted(unknown)}; rows are "
+                         + ", ".join(c.key for c in cases))
+    # keep the baselines the chosen rows are measured against
+    keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
+    cases = [c for c in cases if c.key in keys]
+    needs_switching = any(c.values.get("attack", {}).get("type") == "switching" for c in cases)
+    hz = args.switching_hz
+    if needs_switching and hz is None:
+        print("[study] reconnaissance: the attacker's chirp through the graph", file=sys.stderr)
+        hz = st.reconnaissance(base, out_dir, progress=not args.quiet)
+        print(f"[study] reconnaissance: switching at {hz:.3f} Hz", file=sys.stderr)
+    results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=not args.quiet,
+                           duration_s=15.0 if args.quick else None)
+    title = "EV-Shield case studies" + (" (quick subset)" if args.quick else "")
+    report = st.report_markdown(results, hz or 0.0, title, st.checks(results))
+    (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
+    print(report)
+    print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
+    return 0 if all(r.metrics is not None for r in results) else 1

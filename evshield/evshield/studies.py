@@ -1,0 +1,305 @@
+"""Case studies 1-4 and the non-attack events (paper sections 4.2-4.5, 4.9) through the ROS graph.
+
+A study is data: a list of :class:`Case` rows, each a scenario (overrides of
+``scenarios/cases/base.yaml``) and, for mitigated rows, the key of the
+matching no-mitigation row.  :func:`run_cases` runs every row as its own
+graph of node processes, writes one run folder and PNG per row, and
+:func:`report_markdown` turns the results into the report.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import re
+import sys
+from pathlib import Path
+
+from . import scenario as scn
+
+#: EV buses and the default per-bus capacity come from the topic contract.
+from .contract import EV_BUSES, default_ev_capacity_mw
+
+ATTACK4_BUSES = [3, 4, 18, 39]
+ATTACK4_LOADS_MW = [322.0, 500.0, 158.0, 1104.0]
+ATTACK4_MW = round(0.19 * sum(ATTACK4_LOADS_MW), 2)        # 395.96 MW, as in the paper
+
+#: Attack sections of the scenarios: attacks 1-4 of the paper.
+ATTACKS = {
+    1: {"type": "static", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
+    2: {"type": "switching", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
+    3: {"type": "dynamic", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
+    4: {"type": "dynamic", "magnitude_mw": ATTACK4_MW, "buses": ATTACK4_BUSES},
+}
+#: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
+ATTACKER_PARAMS = {3: {"lambda_att": 0.2}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
+EVENTS = {"line": "trip_line 4 5 at 5.0", "gen": "trip_generator 39 at 5.0"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One row of the report.
+
+    Attributes
+    ----------
+    key : str              unique id, also the run folder name
+    study : str            'CS1', 'CS2', ...
+    label : str            what the row shows
+    values : dict          scenario overrides (nested, as in the YAML)
+    baseline : str or None key of the matching no-mitigation row
+    paper : str            the paper's figure for this row ('' if none)
+    """
+
+    key: str
+    study: str
+    label: str
+    values: dict
+    baseline: str | None = None
+    paper: str = ""
+
+
+def _attack(n: int) -> dict:
+    return {"attack": dict(ATTACKS[n]), "nodes": {"attacker": dict(ATTACKER_PARAMS.get(n, {}))}}
+
+
+def _no_ev(buses) -> dict:
+    """Defender and CMS parameters for a fleet without EVs on ``buses``."""
+    cap = default_ev_capacity_mw()
+    cap = [0.0 if b in buses else float(c) for b, c in zip(EV_BUSES, cap)]
+    ev = {"ev_capacity_mw": cap, "ev_capacity_mvar": cap}
+    return {"nodes": {"defender": dict(ev), "cms_ocpp_bridge": dict(ev)}}
+
+
+def _merge(*parts: dict) -> dict:
+    out: dict = {}
+    for part in parts:
+        for k, v in part.items():
+            if isinstance(v, dict) and isinstance(out.get(k), dict):
+                out[k] = _merge(out[k], v)
+            else:
+                out[k] = copy.deepcopy(v)
+    return out
+
+
+def _ctl(name: str | None) -> dict:
+    if name is None:
+        return {"controller": {"enabled": False}}
+    return {"controller": {"enabled": True,
+                           "gain_file": f"package://offline_synthesis/gains/{name}_robust"}}
+
+
+def case_list() -> list[Case]:
+    """Every row of ``evshield study cases``."""
+    P = {  # the paper's figures (sections 4.2-4.5, 4.9)
+        ("CS1", 1): "drop to 59 Hz, growing oscillations", ("CS1", 2): "71 Hz in 10 s",
+        ("CS1", 3): "74 Hz", ("CS2", 1): "0.4 Hz drop", ("CS2", 2): "max 1.08, mean 0.74 Hz",
+        ("CS2", 3): "max 1.58, mean 1.06 Hz", ("h2", 2): "max 0.065 (93.9 %), mean 0.04 Hz",
+        ("h2", 3): "max 0.007 (99.6 %), mean 0.004 Hz", ("hinf", 2): "0.01 Hz, recovers",
+        ("hinf", 3): "max 0.1 (93.7 %), mean 0.05 Hz",
+        ("hinf", 2, "noev"): "max 0.1 (90.7 %), mean 0.04 Hz",
+        ("h2", 3, "noev"): "max 0.06 (96.2 %), mean 0.03 Hz",
+        ("mixed", 1): "eliminated", ("mixed", 2): "max 0.006 (99.5 %), mean 0.003 Hz",
+        ("mixed", 3): "max 0.01 (99.4 %), mean 0.008 Hz", ("mixed", 4): "< 0.01 Hz",
+        ("mixed", 2, "noev"): "max 0.09 Hz (91.7 %)", ("mixed", 3, "noev"): "max 0.07 Hz (95.6 %)",
+        ("nomit", 4): "61.25 Hz mean, 61.49 Hz peak", ("line",): "eliminated",
+        ("gen",): "> 1 Hz without, 0.1 Hz with mitigation",
+    }
+    rows: list[Case] = []
+    for n in (1, 2, 3):
+        rows.append(Case(f"cs1_a{n}", "CS1", f"attack {n}, no PSS, no mitigation",
+                         _merge({"plant": {"pss": False}}, _attack(n), _ctl(None)),
+                         paper=P[("CS1", n)]))
+    for n in (1, 2, 3, 4):
+        rows.append(Case(f"cs2_a{n}", "CS2" if n < 4 else "CS4",
+                         f"attack {n}, PSS, no mitigation", _merge(_attack(n), _ctl(None)),
+                         paper=P.get(("CS2", n), P.get(("nomit", n), ""))))
+    for ctl in ("h2", "hinf"):
+        for n in (2, 3):
+            rows.append(Case(f"cs3_{ctl}_a{n}", "CS3", f"attack {n}, robust {ctl}",
+                             _merge(_attack(n), _ctl(ctl)), f"cs2_a{n}", P[(ctl, n)]))
+            rows.append(Case(f"cs3_{ctl}_a{n}_noev4", "CS3",
+                             f"attack {n}, robust {ctl}, no EVs on bus 4",
+                             _merge(_attack(n), _ctl(ctl), _no_ev([4])), f"cs2_a{n}",
+                             P.get((ctl, n, "noev"), "")))
+    for n in (1, 2, 3, 4):
+        rows.append(Case(f"cs4_mixed_a{n}", "CS4", f"attack {n}, robust mixed",
+                         _merge(_attack(n), _ctl("mixed")), f"cs2_a{n}", P[("mixed", n)]))
+        rows.append(Case(f"cs4_mixed_a{n}_noev", "CS4", f"attack {n}, robust mixed, "
+                         f"no EVs on the attacked buses",
+                         _merge(_attack(n), _ctl("mixed"), _no_ev(ATTACKS[n]["buses"])),
+                         f"cs2_a{n}", P.get(("mixed", n, "noev"), "")))
+    for ev, text in EVENTS.items():
+        what = "line 4-5 trip" if ev == "line" else "generator 39 trip"
+        base = {"attack": {"type": "none"}, "nodes": {"grid_sim": {"events": [text]}}}
+        rows.append(Case(f"ev_{ev}_nomit", "events", f"{what}, no mitigation",
+                         _merge(base, _ctl(None))))
+        rows.append(Case(f"ev_{ev}_mixed", "events", f"{what}, robust mixed",
+                         _merge(base, _ctl("mixed")), f"ev_{ev}_nomit", P[(ev,)]))
+    return rows
+
+
+#: The ``--quick`` subset (CI): attack 1 and attack 3 with and without the mixed controller.
+QUICK = ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3")
+
+
+@dataclasses.dataclass
+class CaseResult:
+    """Outcome of one row: its metrics dict (``metrics.json``) or the error."""
+
+    case: Case
+    run_dir: Path
+    metrics: dict | None
+    error: str = ""
+
+
+def base_scenario(path: Path) -> dict:
+    """The common scenario of the case studies (``scenarios/cases/base.yaml``), as a dict."""
+    import yaml
+
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise scn.ScenarioError(f"case-study base scenario {path}: {exc}") from None
+
+
+def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 60.0) -> float:
+    """Run the switching attacker's chirp reconnaissance through the graph; return its frequency (Hz).
+
+    The attacker identifies the frequency from the PMU frames it sees and logs
+    it (``reconnaissance: switching at F Hz``); the run stops just after.
+    """
+    from .session import run_once
+
+    values = _merge(base, {"name": "recon", "duration_s": recon_s + 1.5,
+                           "compare_no_mitigation": False, "controller": {"enabled": False},
+                           "attack": {"type": "switching", "start_s": recon_s + 1.0,
+                                      "freq_hz": 0.0, "magnitude_mw": 800.0},
+                           "nodes": {"attacker": {"recon_s": recon_s}}})
+    sc = scn.from_dict(values, base_dir=out_dir)
+    run_dir = out_dir / "recon"
+    out = run_once(sc, run_dir, label="reconnaissance", progress=progress)
+    log = (run_dir / "logs" / "attacker.log")
+    found = re.findall(r"reconnaissance: switching at ([0-9.]+) Hz",
+                       log.read_text(errors="replace") if log.exists() else "")
+    if not out.ok or not found:
+        raise RuntimeError(f"reconnaissance run failed ({out.error or 'no frequency in the log'}); "
+                           f"see {run_dir}")
+    return float(found[-1])
+
+
+def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
+              progress: bool = True, duration_s: float | None = None) -> list[CaseResult]:
+    """Run every case (baselines first) and write its metrics JSON and PNG.
+
+    A row that fails is reported with its error; the others go on.  A row
+    whose run folder already has a ``metrics.json`` of the same scenario is
+    not run again (resume after an interruption).
+    """
+    from . import metrics as mt
+    from .cmd_run import write_results
+    from .session import run_once
+
+    by_key = {c.key: c for c in cases}
+    order = sorted(cases, key=lambda c: c.baseline is not None)
+    series: dict[str, object] = {}
+    results: dict[str, CaseResult] = {}
+    for i, case in enumerate(order, 1):
+        values = _merge(base, case.values, {"name": case.key, "compare_no_mitigation": False})
+        if duration_s is not None:
+            values["duration_s"] = duration_s
+        if values["attack"]["type"] == "switching":
+            values["attack"]["freq_hz"] = switching_hz
+        run_dir = out_dir / case.key
+        print(f"[study] {i}/{len(order)} {case.key}: {case.label}", file=sys.stderr, flush=True)
+        try:
+            sc = scn.from_dict(values, base_dir=out_dir)
+            done = run_dir / "metrics.json"
+            stamp = json.dumps(sc.to_nested(), sort_keys=True, default=str)
+            if done.exists() and (run_dir / "scenario.json").exists() and \
+                    (run_dir / "scenario.json").read_text() == stamp:
+                metrics = json.loads(done.read_text())
+                series[case.key] = mt.load_series(run_dir / "bag")
+            else:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                out = run_once(sc, run_dir, label=case.key, progress=progress)
+                if not out.ok:
+                    raise RuntimeError(out.error)
+                bser = series.get(case.baseline) if case.baseline else None
+                write_results(sc, run_dir, out, baseline_series=bser)
+                metrics = json.loads(done.read_text())
+                series[case.key] = mt.load_series(run_dir / "bag")
+                (run_dir / "scenario.json").write_text(stamp)
+            results[case.key] = CaseResult(case, run_dir, metrics)
+        except (ValueError, RuntimeError, OSError) as exc:
+            results[case.key] = CaseResult(case, run_dir, None, str(exc).splitlines()[0])
+            print(f"[study] {case.key}: failed: {results[case.key].error}", file=sys.stderr)
+    return [results[c.key] for c in cases if c.key in by_key]
+
+
+def _fmt(x, digits=4):
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
+                    notes: list[str]) -> str:
+    """The Markdown report: one table, one PNG per run, checks of the expected ordering."""
+    lines = [f"# {title}", "",
+             f"Switching frequency identified by the attacker's reconnaissance: "
+             f"**{switching_hz:.3f} Hz**.", ""]
+    lines += ["| study | row | max \\|Δf\\| Hz | mean \\|Δf\\| Hz | reduction max / mean | "
+              "EV energy MWh | peak EV MW | paper |", "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        m = r.metrics
+        if m is None:
+            lines.append(f"| {r.case.study} | {r.case.label} | failed: {r.error} | | | | | "
+                         f"{r.case.paper} |")
+            continue
+        red = m.get("reduction_pct")
+        red_s = f"{red['max']:.1f} % / {red['mean']:.1f} %" if red else "-"
+        ev = m.get("ev", {})
+        lines.append(f"| {r.case.study} | [{r.case.label}]({r.run_dir.name}/frequencies.png) | "
+                     f"{_fmt(m['overall']['max_abs_dev_hz'])} | "
+                     f"{_fmt(m['overall']['mean_abs_dev_hz'])} | {red_s} | "
+                     f"{_fmt(ev.get('energy_mwh'), 3)} | {_fmt(ev.get('peak_mw'), 1)} | "
+                     f"{r.case.paper} |")
+    lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
+              "plant); mean |Δf| over the attack window (from the attack start).", ""]
+    lines += ["## Checks", ""] + [f"- {n}" for n in notes] + [""]
+    lines += ["## Figures", ""]
+    for r in results:
+        if r.metrics is not None:
+            lines += [f"### {r.case.study}: {r.case.label}", "",
+                      f"![{r.case.key}]({r.run_dir.name}/frequencies.png)", ""]
+    return "\n".join(lines) + "\n"
+
+
+def checks(results: list[CaseResult]) -> list[str]:
+    """The issue's expectations, each stated with the numbers that decide it."""
+    m = {r.case.key: r.metrics for r in results if r.metrics is not None}
+    out = []
+
+    def mx(key):
+        return m[key]["overall"]["max_abs_dev_hz"] if key in m else None
+
+    nomit = {k: mx(k) for k in ("cs2_a1", "cs2_a2", "cs2_a3", "cs2_a4") if k in m}
+    if nomit:
+        worst = max(nomit, key=nomit.get)
+        out.append(f"Most damaging attack without mitigation (PSS): {worst} "
+                   f"({', '.join(f'{k} {v:.3f} Hz' for k, v in nomit.items())}).")
+    for n in (1, 2, 3, 4):
+        k = f"cs4_mixed_a{n}"
+        if k in m and m[k].get("reduction_pct"):
+            red = m[k]["reduction_pct"]["max"]
+            out.append(f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
+                       f"({'meets' if red >= 95 else 'below'} the 95 % goal).")
+    for n in (2, 3):
+        vals = {c: mx(f"cs{3 if c != 'mixed' else 4}_{c}_a{n}") for c in ("h2", "hinf", "mixed")}
+        if all(v is not None for v in vals.values()):
+            best = min(vals, key=vals.get)
+            out.append(f"Attack {n}: best controller {best} "
+                       f"({', '.join(f'{c} {v:.4f} Hz' for c, v in vals.items())}).")
+    unstable = [r.case.key for r in results if r.case.baseline and r.metrics is not None
+                and r.metrics["overall"]["max_abs_dev_hz"] > 1.0]
+    out.append("Mitigated rows with max |Δf| > 1 Hz: " + (", ".join(unstable) or "none") + ".")
+    return out

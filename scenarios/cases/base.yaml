@@ -1,0 +1,23 @@
+# Common scenario of `evshield study cases` (paper sections 4.2-4.5, 4.9): the nonlinear
+# ANDES plant with PSS, 30 s, attacks at t = 5 s, robust mixed controller. Each row of the
+# study overrides parts of it (see evshield/evshield/studies.py: case_list()).
+name: case
+duration_s: 30.0
+output_dir: ../../runs
+compare_no_mitigation: false
+ros:
+  domain_id: 52
+  mode: lockstep
+  startup_timeout_s: 180.0
+plant:
+  type: andes
+  pss: true
+  frame_period_s: 0.01
+controller:
+  gain_file: package://offline_synthesis/gains/mixed_robust
+  enabled: true
+attack:
+  type: static
+  start_s: 5.0
+  magnitude_mw: 800.0
+  buses: [3, 4, 24, 29]

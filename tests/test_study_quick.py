@@ -1,0 +1,34 @@
+"""`evshield study cases --quick`: the case-study runner end to end on the nonlinear plant."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_quick_case_study_report(tmp_path, domain_id):
+    base = tmp_path / "base.yaml"
+    text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
+    base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", "cases", "--quick",
+                           "--quiet", "--base", str(base), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT,
+                          env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = (out / "REPORT.md").read_text()
+    for key in ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3"):
+        assert (out / key / "frequencies.png").stat().st_size > 10_000
+        assert f"({key}/frequencies.png)" in report
+    m = {k: json.loads((out / k / "metrics.json").read_text()) for k in
+         ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3")}
+    for n in (1, 3):
+        mitigated, baseline = m[f"cs4_mixed_a{n}"], m[f"cs2_a{n}"]
+        # the mixed controller reduces the impact, and the reduction is reported
+        assert mitigated["overall"]["max_abs_dev_hz"] < baseline["overall"]["max_abs_dev_hz"]
+        assert mitigated["reduction_pct"]["max"] > 50.0
+        assert mitigated["ev"]["peak_mw"] > 0 and baseline["ev"]["peak_mw"] == 0
+    assert "Robust mixed, attack 1" in report
