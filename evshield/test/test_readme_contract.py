@@ -1,0 +1,15 @@
+"""The README's topic-contract table is the contract module's own rendering."""
+
+from pathlib import Path
+
+from evshield.contract import contract_markdown
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def test_readme_shows_the_contract_table():
+    text = README.read_text(encoding="utf-8")
+    begin, end = "<!-- contract:begin -->\n", "\n<!-- contract:end -->"
+    assert begin in text and end in text
+    shown = text[text.index(begin) + len(begin):text.index(end)]
+    assert shown.strip() == contract_markdown().strip()
