@@ -122,7 +122,7 @@ def spin_until_shutdown(executor, poll_s: float = 0.1, keep_going: Callable[[], 
 def run(node_factory: Callable[[], Node], prog: str, args=None,
         errors: tuple[type[BaseException], ...] = (ValueError, OSError),
         keep_going: Callable[[Node], bool] | None = None) -> int:
-    """Jazzy main(): build the node, spin a SingleThreadedExecutor, shut down cleanly.
+    """Jazzy main(): build the node, spin the executor, shut down cleanly.
 
     Parameters
     ----------
@@ -135,7 +135,11 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
     keep_going : callable, optional
         ``keep_going(node)`` False ends the spin (exit code from ``node.exit_code``).
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # e.g. an unreadable --params-file: one line, not a traceback
+        print(f"{prog}: error: {str(exc).strip().splitlines()[0]}", file=sys.stderr, flush=True)
+        return 2
     node = None
     rc = 0
     try:

@@ -118,11 +118,18 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     return out
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """rcl's params-file parser rejects YAML anchors/aliases: write shared values out in full."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
 def write_params_file(path: Path, params: dict) -> Path:
     """A ``--params-file`` applying ``params`` to whatever node the process creates."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False),
-                    encoding="utf-8")
+    path.write_text(yaml.dump({"/**": {"ros__parameters": params}}, Dumper=_NoAliasDumper,
+                              sort_keys=False), encoding="utf-8")
     return path
 
 

@@ -237,6 +237,31 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
     return [results[c.key] for c in cases if c.key in by_key]
 
 
+#: Why the figures differ from the paper (facts of this grid and these controllers).
+DIFFERENCES = [
+    "The ANDES New England case is much better damped than the paper's Simulink grid: the "
+    "inter-area mode (0.68 Hz) has a damping ratio of 0.185 with or without PSS (`evshield "
+    "model`), so the unmitigated attacks reach tenths of a Hz, not the paper's 1-14 Hz, and "
+    "removing the PSS changes little (CS1 vs CS2).",
+    "The dynamic attack (LMI feedback, targeted modes moved to Re(s) > 0.2 1/s, attack 4: 0.5) "
+    "starts from a 10 % kick and grows with e-folding time 1/lambda_att until the loads "
+    "saturate; in a 25 s window and with this damping its saturated oscillation is not larger "
+    "than the switching attack's, so the paper's 'dynamic is the most damaging' is not "
+    "reproduced.",
+    "The controllers are proportional state feedback through an observer with the control "
+    "effort in the performance output (r = 0.1 ||G_yw||_inf; the paper's problems are "
+    "unbounded without it). They leave a steady offset against a persistent static load and a "
+    "residual oscillation; smaller r mitigates more (linear model, static attack: 0.040 Hz at "
+    "r = 0.1, 0.023 Hz at 0.03) until the loop sampled at 10 ms becomes unstable (r = 0.01). "
+    "This bounds the reduction below the paper's 99 %.",
+    "The defender engages only above 0.03 Hz (the paper's section 4.9 threshold, used here in "
+    "every row), so the first part of each attack is not opposed.",
+    "The generator-39 trip row fails: ANDES cannot integrate past the trip (also with ANDES's "
+    "own Toggle), since bus 39 holds 1,104 MW of constant-power load and its machine is the "
+    "New York equivalent (M = 100).",
+]
+
+
 def _fmt(x, digits=4):
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -266,6 +291,8 @@ def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
     lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
               "plant); mean |Δf| over the attack window (from the attack start).", ""]
     lines += ["## Checks", ""] + [f"- {n}" for n in notes] + [""]
+    lines += ["## Where the figures differ from the paper, and why", ""]
+    lines += [f"- {n}" for n in DIFFERENCES] + [""]
     lines += ["## Figures", ""]
     for r in results:
         if r.metrics is not None:

@@ -92,3 +92,13 @@ def test_start_failure_is_a_launch_error(tmp_path):
     g = ProcessGroup([NodeSpec("ghost", ["/nonexistent/binary"])], tmp_path, dict(os.environ))
     with pytest.raises(LaunchError, match="cannot start ghost"):
         g.start()
+
+
+def test_params_file_has_no_yaml_aliases(tmp_path):
+    """rcl cannot parse anchors/aliases, which PyYAML writes for a shared list."""
+    from evshield.session import write_params_file
+    cap = [1.0, 2.0]
+    path = write_params_file(tmp_path / "p.yaml", {"ev_capacity_mw": cap, "ev_capacity_mvar": cap})
+    text = path.read_text()
+    assert "&id" not in text and "*id" not in text
+    assert text.count("- 2.0") == 2

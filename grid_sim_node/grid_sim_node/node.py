@@ -120,24 +120,20 @@ class GridSimNode(Node):
     # ----------------------------------------------------------- callbacks
     def applied_callback(self, msg) -> None:
         ru.trace("grid_applied_in", self.core.seq)
-        try:
-            inp = ct.unpack_plant_input(msg, names=False)
-        except ct.ContractError as exc:
-            self.core.counters.rejected_inputs += 1
-            self.get_logger().warning(f"applied set-points rejected: {exc}", throttle_duration_sec=1.0)
-            return
-        self.core.offer_ev(inp)
-        self._maybe_advance()
+        self._offer(msg, self.core.offer_ev, "applied set-points")
 
     def attack_callback(self, msg) -> None:
         ru.trace("grid_attack_in", self.core.seq)
+        self._offer(msg, self.core.offer_attack, "attack input")
+
+    def _offer(self, msg, offer, what: str) -> None:
         try:
             inp = ct.unpack_plant_input(msg, names=False)
         except ct.ContractError as exc:
             self.core.counters.rejected_inputs += 1
-            self.get_logger().warning(f"attack input rejected: {exc}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"{what} rejected: {exc}", throttle_duration_sec=1.0)
             return
-        self.core.offer_attack(inp)
+        offer(inp)
         self._maybe_advance()
 
     def control_callback(self, msg) -> None:
@@ -213,7 +209,15 @@ class GridSimNode(Node):
             self.finish("finished")
             return
         t0 = time.monotonic()
-        self.core.step(complete=complete)
+        try:
+            self.core.step(complete=complete)
+        except ValueError as exc:       # the plant failed (e.g. ANDES did not converge)
+            self.state = "failed"
+            self.exit_code = 2
+            self.publish_status(level=2, note=f"plant failed: {exc}")
+            self.get_logger().error(f"plant failed at t = {self.core.t_ns / ct.NS_PER_S:.3f} s: {exc}")
+            self._finished_at = time.monotonic()
+            return
         self._frame_wall_s += time.monotonic() - t0
         self.publish_frame()
         if self.realtime and self.core.done:
