@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import json
 import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -221,7 +222,9 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
                 metrics = json.loads(done.read_text())
                 series[case.key] = mt.load_series(run_dir / "bag")
             else:
-                run_dir.mkdir(parents=True, exist_ok=True)
+                if run_dir.exists():        # a stale or failed attempt: start the row afresh
+                    shutil.rmtree(run_dir)
+                run_dir.mkdir(parents=True)
                 out = run_once(sc, run_dir, label=case.key, progress=progress)
                 if not out.ok:
                     raise RuntimeError(out.error)
