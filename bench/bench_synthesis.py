@@ -1,9 +1,10 @@
 """Time the offline synthesis stages on the real model (or a synthetic stand-in).
 
-Usage:  PYTHONPATH=offline_synthesis .venv/bin/python bench/bench_synthesis.py [--model PATH]
+Usage:  .venv/bin/python bench/bench_synthesis.py [--model PATH | --synthetic]
         [--order 30] [--only mixed-robust,...] [--solver AUTO]
 
-Prints one table: reduction, observer, disk margins, and each of the six
+Without ``--model`` the grid is loaded and linearized with ANDES (timed).
+Prints one table: linearization, reduction, observer, disk margins, and each of the six
 syntheses (h2 / hinf / mixed x nominal / robust) with solver time, the
 solver that produced the accepted solution, the LMI bounds and the
 independently verified norms.
@@ -24,8 +25,6 @@ from offline_synthesis.margins import disk_margins
 from offline_synthesis.observer import lqr_observer
 from offline_synthesis.reduction import balanced_truncation, energy_share
 from offline_synthesis.verify import verify_gain
-
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / ".cache" / "ieee39_linear.npz"
 
 
 def synthetic(n=60, m=38, q=4, p=10, seed=3) -> LinearModel:
@@ -53,19 +52,30 @@ def synthetic(n=60, m=38, q=4, p=10, seed=3) -> LinearModel:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    ap.add_argument("--model", type=Path, default=None, help="a LinearModel .npz (default: linearize)")
+    ap.add_argument("--synthetic", action="store_true", help="a 60-state synthetic stand-in")
     ap.add_argument("--order", type=int, default=30)
     ap.add_argument("--only", default="", help="comma list like mixed-robust,h2-nominal")
     ap.add_argument("--solver", default="AUTO")
     args = ap.parse_args(argv)
 
-    if args.model.exists():
+    rows = []
+    if args.synthetic:
+        full, source = synthetic(), "synthetic stand-in (60 states)"
+    elif args.model is not None:
         full, source = LinearModel.load(args.model), str(args.model)
     else:
-        full, source = synthetic(), "synthetic stand-in (60 states)"
+        from offline_synthesis.grid import GridCase
+        t = time.perf_counter()
+        grid = GridCase()
+        grid.init()
+        t_load = time.perf_counter() - t
+        t = time.perf_counter()
+        full, source = grid.linearize(), "the ANDES 39-bus case, linearized"
+        rows.append(("ANDES load + power flow + TDS init", t_load, "", ""))
+        rows.append(("linearization", time.perf_counter() - t, "", ""))
     print(f"model: {source}: {full.n_states} states, {full.n_inputs} inputs, "
           f"{full.Bd.shape[1]} attacks, {full.n_outputs} outputs")
-    rows = []
 
     t = time.perf_counter()
     red = balanced_truncation(full, args.order)
