@@ -25,5 +25,9 @@ def test_short_nonlinear_run(tmp_path, domain_id, real_gains, over, label):
     dev = np.abs(base.dev_hz)
     assert dev[base.t_s < 0.99].max() < 1e-6          # at rest before the attack / event
     assert dev[base.t_s > 1.5].max() > 1e-3           # the attack / trip moved the machines
-    assert m["reduction_pct"]["max"] > 0              # the mixed controller helps ...
-    assert m["overall"]["max_abs_dev_hz"] < 0.1       # ... and keeps the grid near 60 Hz
+    assert m["overall"]["max_abs_dev_hz"] < 0.1       # the grid stays near 60 Hz
+    if label == "switching":
+        assert m["reduction_pct"]["max"] > 0          # the mixed controller helps
+    else:  # the trip stays below the 0.03 Hz threshold: the defender must not engage
+        assert m["overall"]["max_abs_dev_hz"] < 0.03
+        assert m["ev"]["peak_mw"] == 0.0

@@ -82,3 +82,13 @@ def test_node_dying_at_start_stops_the_run_with_its_log(tmp_path, domain_id, lin
     assert "Traceback" not in proc.stderr.split("last log lines")[0]
     run = __import__("json").loads((run_dir / "run.json").read_text())
     assert run["state"] in ("waiting", "") and not run["ok"]
+
+
+def test_gain_for_another_case_stops_the_run(tmp_path, domain_id, real_gains):
+    """Gains designed with PSS on a plant without PSS: the observer refuses them, clearly."""
+    sc = scenario(domain_id, real_gains, duration_s=2.0, plant={"type": "andes", "pss": False},
+                  attack__start_s=1.0)
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet", timeout=180)
+    assert proc.returncode == 1, explain(proc, run_dir)
+    assert "stopped: node observer" in proc.stderr
+    assert "gain file" in proc.stderr and "case" in proc.stderr

@@ -91,6 +91,12 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     }
     observer = {"gain_file": gain, "frame_period_s": period}
     defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"]}
+    if sc["plant.type"] == "andes" and defender_enabled and sc["controller.enabled"]:
+        # the gain must be for the case in use: the observer refuses another one
+        from offline_synthesis.grid import DEFAULT_CASE, case_digest
+        case = sc.resolve("plant.case") if sc["plant.case"] else Path(str(DEFAULT_CASE))
+        observer["expected_case_hash"] = defender["expected_case_hash"] = case_digest(
+            case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
     if not (defender_enabled and sc["controller.enabled"]):
         defender["threshold_hz"] = 1.0e9          # never engages: commands stay zero
     mean_s, std_s = sc["delays.mean_ms"] / 1e3, sc["delays.std_ms"] / 1e3

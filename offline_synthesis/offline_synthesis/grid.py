@@ -46,10 +46,15 @@ def _quiet():
     return contextlib.redirect_stdout(io.StringIO())
 
 
-def case_digest(case_path: str | Path, *, pss: bool, ev_buses, attack_buses) -> str:
-    """SHA-256 (hex) of a case file's bytes and the GridCase options; gain files record it."""
+def case_digest(case_path: str | Path, *, pss: bool, ev_buses) -> str:
+    """SHA-256 (hex) of a case file's bytes, the PSS flag and the EV buses.
+
+    What a controller depends on; gain files record it.  The attacked buses
+    are not part of it: they change the disturbance input, not the plant the
+    gain was designed for.
+    """
     h = hashlib.sha256(Path(case_path).read_bytes())
-    h.update(repr((bool(pss), tuple(map(int, ev_buses)), tuple(map(int, attack_buses)))).encode())
+    h.update(repr((bool(pss), tuple(map(int, ev_buses)))).encode())
     return h.hexdigest()
 
 
@@ -139,8 +144,7 @@ class GridCase:
         #: Generator names in output order.
         self.gen_names = tuple(f"G{int(b)}" for b in ss.GENROU.bus.v)
         #: Identity of the case file and options (hex), recorded in gain files.
-        self.case_hash = case_digest(self.case_path, pss=self.pss, ev_buses=self.ev_buses,
-                                     attack_buses=self.attack_buses)
+        self.case_hash = case_digest(self.case_path, pss=self.pss, ev_buses=self.ev_buses)
         self._initialized = False
 
     # ------------------------------------------------------------------ set-up
