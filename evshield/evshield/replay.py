@@ -168,7 +168,12 @@ class Republisher:
             progress(end, end)
         return n
 
-    def close(self) -> None:
+    def close(self, ack_timeout_s: float = 2.0) -> None:
+        """Wait until reliable subscribers acknowledged the last messages, then shut down."""
+        from rclpy.duration import Duration
+
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
 
@@ -276,7 +281,7 @@ def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: d
     cfg = DefenderConfig(capacity_p_mw=cap_p, capacity_q_mvar=cap_q, frame_period_s=frame_period_s,
                          threshold_hz=thr, release_hz=thr / 2 if rel < 0 else rel,
                          **{k: dp[k] for k in keys if k in dp})
-    mats = ObserverMatrices.from_continuous(g.Ar, g.Br, g.Cr, g.L, frame_period_s)
+    mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
     return StateObserver(mats), Defender(g.K, cfg), g
 
 

@@ -48,7 +48,8 @@ class ObserverNode(Node):
         n_u = 2 * len(ev_buses)
         if g.Br.shape[1] != n_u:
             raise ObserverError(f"gain file has {g.Br.shape[1]} inputs, ev_buses gives {n_u}")
-        mats = ObserverMatrices.from_continuous(g.Ar, g.Br, g.Cr, g.L, frame_period_s)
+        # the sampled observer exactly as the synthesis pipeline verified it
+        mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
         self.core = StateObserver(mats, f_min_hz, f_max_hz)
         self.state_names = [f"x{i}" for i in range(mats.n_states)]
         self.pub_est = self.create_publisher(ct.msg_class(ct.STATE_ESTIMATE), ct.STATE_ESTIMATE.name,
