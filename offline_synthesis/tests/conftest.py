@@ -8,13 +8,10 @@ basis, with grid-like channel names and magnitudes (Hz per MW ~ 1e-3).
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
+from synthetic_systems import synthetic_model
 
 from offline_synthesis.linear import LinearModel
-
-
-from synthetic_systems import synthetic_model
 
 
 @pytest.fixture
