@@ -1,6 +1,6 @@
 attacker:
   ros__parameters:
-    strategy: static             # 'static' or 'none'
+    strategy: static             # 'none', 'static', 'switching' or 'dynamic'
     attack_buses: [3, 4, 24, 29]
     total_mw: 800.0              # paper attack 1: 800 MW ...
     start_s: 5.0                 # ... at t = 5 s
