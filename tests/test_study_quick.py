@@ -32,3 +32,24 @@ def test_quick_case_study_report(tmp_path, domain_id):
         assert mitigated["reduction_pct"]["max"] > 50.0
         assert mitigated["ev"]["peak_mw"] > 0 and baseline["ev"]["peak_mw"] == 0
     assert "Robust mixed, attack 1" in report
+
+
+def test_quick_delay_study_report(tmp_path, domain_id):
+    base = tmp_path / "base.yaml"
+    text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
+    base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", "delays", "--quick",
+                           "--quiet", "--base", str(base), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT,
+                          env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = (out / "REPORT.md").read_text()
+    assert "| robust mixed |" in report and "(0.13)" in report   # our figure beside Table 4
+    for key in ("d_mixed_0ms", "d_mixed_10ms"):
+        m = json.loads((out / key / "metrics.json").read_text())
+        assert m["reduction_pct"]["max"] > 50.0
+    import yaml
+    cms = yaml.safe_load((out / "d_mixed_10ms" / "params" / "cms_ocpp_bridge.yaml").read_text())
+    assert cms["/**"]["ros__parameters"]["delay_s"] == 0.01     # the row really has its delay
+    assert json.loads((out / "d_mixed_10ms" / "metrics.json").read_text())["missed_deadlines"] == 0

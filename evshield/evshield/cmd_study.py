@@ -9,10 +9,12 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     p = sub.add_parser("study", help="run a study through the ROS graph and write its report")
-    p.add_argument("which", choices=("cases",), help="cases: case studies 1-4 and events")
+    p.add_argument("which", choices=("cases", "delays"),
+                   help="cases: case studies 1-4 and events; delays: Table 4 (attack 3 with "
+                        "communication delays)")
     p.add_argument("--quick", action="store_true",
                    help="a subset (attacks 1 and 3, with and without the mixed controller, 15 s)")
-    p.add_argument("--out", default=None, help="report folder (default reports/<date>-cases)")
+    p.add_argument("--out", default=None, help="report folder (default reports/<date>-<which>)")
     p.add_argument("--switching-hz", type=float, default=None,
                    help="skip the reconnaissance run and switch at this frequency, Hz")
     p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
@@ -25,11 +27,12 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     from . import studies as st
 
-    out_dir = Path(args.out or f"reports/{dt.date.today().isoformat()}-cases").resolve()
+    out_dir = Path(args.out or f"reports/{dt.date.today().isoformat()}-{args.which}").resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     base = st.base_scenario(Path(args.base))
-    cases = st.case_list()
-    keys = set(st.QUICK) if args.quick else set(args.only or [c.key for c in cases])
+    cases, quick = ((st.case_list(), st.QUICK) if args.which == "cases"
+                    else (st.delay_case_list(), st.QUICK_DELAYS))
+    keys = set(quick) if args.quick else set(args.only or [c.key for c in cases])
     unknown = keys - {c.key for c in cases}
     if unknown:
         raise ValueError(f"unknown rows {sorted(unknown)}; rows are "
@@ -45,8 +48,15 @@ def main(args) -> int:
         print(f"[study] reconnaissance: switching at {hz:.3f} Hz", file=sys.stderr)
     results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=not args.quiet,
                            duration_s=15.0 if args.quick else None)
-    title = "EV-Shield case studies" + (" (quick subset)" if args.quick else "")
-    report = st.report_markdown(results, hz or 0.0, title, st.checks(results))
+    if args.which == "cases":
+        title = "EV-Shield case studies"
+        report = st.report_markdown(results, hz or 0.0, title + (" (quick subset)" if args.quick else ""),
+                                    st.checks(results))
+    else:
+        title = "EV-Shield communication-delay study (paper Table 4, section 5.3)"
+        report = st.report_markdown(results, 0.0, title + (" (quick subset)" if args.quick else ""),
+                                    [], summary=st.delay_table_markdown(results),
+                                    differences=st.DIFFERENCES[:4])
     (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
     print(report)
     print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)

@@ -140,6 +140,54 @@ def case_list() -> list[Case]:
     return rows
 
 
+#: Paper Table 4: max |Δf| (Hz) under attack 3 for equal delays in every channel.
+DELAYS_MS = (0, 1, 2, 4, 6, 8, 10)
+PAPER_TABLE4 = {"h2": (0.006, 0.012, 0.02, 0.025, 0.029, 0.03, 0.032),
+                "hinf": (0.1, 0.13, 0.17, 0.19, 0.21, 0.24, 0.26),
+                "mixed": (0.01, 0.04, 0.07, 0.1, 0.11, 0.12, 0.13)}
+
+
+def delay_case_list() -> list[Case]:
+    """Paper Table 4 and section 5.3: attack 3 against the robust controllers with delays."""
+    rows = [Case("d_nomit", "delays", "attack 3, no mitigation", _merge(_attack(3), _ctl(None)),
+                 paper="max 1.58 Hz")]
+    for ctl in ("h2", "hinf", "mixed"):
+        for d, paper in zip(DELAYS_MS, PAPER_TABLE4[ctl]):
+            rows.append(Case(f"d_{ctl}_{d}ms", "delays", f"attack 3, robust {ctl}, {d} ms delay",
+                             _merge(_attack(3), _ctl(ctl), {"delays": {"type": "fixed",
+                                                                       "mean_ms": float(d)}}),
+                             "d_nomit", f"max {paper} Hz"))
+        rows.append(Case(f"d_{ctl}_gauss", "delays",
+                         f"attack 3, robust {ctl}, Gaussian delay in [0, 10] ms per channel",
+                         _merge(_attack(3), _ctl(ctl), {"delays": {
+                             "type": "gaussian", "mean_ms": 5.0, "std_ms": 2.5, "max_ms": 10.0,
+                             "per": "channel"}}), "d_nomit",
+                         "max 0.026 (98.4 %), mean 0.013 Hz (98.8 %)" if ctl == "mixed" else ""))
+    return rows
+
+
+#: The ``--quick`` subset of the delay study: the mixed controller at 0 and 10 ms.
+QUICK_DELAYS = ("d_mixed_0ms", "d_mixed_10ms")
+
+
+def delay_table_markdown(results: list[CaseResult]) -> str:
+    """Table 4 layout: one row per controller, ours / paper per delay (max |Δf|, Hz)."""
+    m = {r.case.key: r.metrics for r in results if r.metrics is not None}
+    head = "| controller | " + " | ".join(f"{d} ms" for d in DELAYS_MS) + " | Gaussian [0, 10] ms |"
+    lines = [head, "|---|" + "---|" * (len(DELAYS_MS) + 1)]
+    for ctl in ("h2", "hinf", "mixed"):
+        cells = []
+        for d, paper in zip(DELAYS_MS, PAPER_TABLE4[ctl]):
+            v = m.get(f"d_{ctl}_{d}ms")
+            cells.append(f"{_fmt(v['overall']['max_abs_dev_hz']) if v else '-'} ({paper})")
+        g = m.get(f"d_{ctl}_gauss")
+        gs = "-" if not g else (f"{_fmt(g['overall']['max_abs_dev_hz'])}, "
+                                f"{g['reduction_pct']['max']:.1f} % / {g['reduction_pct']['mean']:.1f} % "
+                                "eliminated (max / mean)")
+        lines.append(f"| robust {ctl} | " + " | ".join(cells) + f" | {gs} |")
+    return "\n".join(lines) + "\n\nOurs (paper's Table 4 in brackets), max |Δf| in Hz, nonlinear plant.\n"
+
+
 #: The ``--quick`` subset (CI): attack 1 and attack 3 with and without the mixed controller.
 QUICK = ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3")
 
@@ -270,11 +318,19 @@ def _fmt(x, digits=4):
 
 
 def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
-                    notes: list[str]) -> str:
-    """The Markdown report: one table, one PNG per run, checks of the expected ordering."""
-    lines = [f"# {title}", "",
-             f"Switching frequency identified by the attacker's reconnaissance: "
-             f"**{switching_hz:.3f} Hz**.", ""]
+                    notes: list[str], summary: str = "",
+                    differences: list[str] | None = None) -> str:
+    """The Markdown report: one table, one PNG per run, checks of the expected ordering.
+
+    ``summary`` (Markdown) goes before the table; ``differences`` (default
+    :data:`DIFFERENCES`) explains where the figures differ from the paper.
+    """
+    lines = [f"# {title}", ""]
+    if switching_hz > 0:
+        lines += [f"Switching frequency identified by the attacker's reconnaissance: "
+                  f"**{switching_hz:.3f} Hz**.", ""]
+    if summary:
+        lines += [summary, ""]
     lines += ["| study | row | max \\|Δf\\| Hz | mean \\|Δf\\| Hz | reduction max / mean | "
               "EV energy MWh | peak EV MW | paper |", "|---|---|---|---|---|---|---|---|"]
     for r in results:
@@ -293,9 +349,10 @@ def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
                      f"{r.case.paper} |")
     lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
               "plant); mean |Δf| over the attack window (from the attack start).", ""]
-    lines += ["## Checks", ""] + [f"- {n}" for n in notes] + [""]
+    if notes:
+        lines += ["## Checks", ""] + [f"- {n}" for n in notes] + [""]
     lines += ["## Where the figures differ from the paper, and why", ""]
-    lines += [f"- {n}" for n in DIFFERENCES] + [""]
+    lines += [f"- {n}" for n in (DIFFERENCES if differences is None else differences)] + [""]
     lines += ["## Figures", ""]
     for r in results:
         if r.metrics is not None:
