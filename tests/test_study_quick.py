@@ -1,4 +1,4 @@
-"""`evshield study cases --quick`: the case-study runner end to end on the nonlinear plant."""
+"""`evshield study cases|delays --quick`: the study runners end to end on the nonlinear plant."""
 
 import json
 import os
@@ -9,16 +9,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_quick_case_study_report(tmp_path, domain_id):
+def run_quick_study(which: str, tmp_path, domain_id) -> Path:
+    """``evshield study WHICH --quick`` on this test's ROS domain; returns the report folder."""
     base = tmp_path / "base.yaml"
     text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
     base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
     out = tmp_path / "report"
-    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", "cases", "--quick",
+    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", which, "--quick",
                            "--quiet", "--base", str(base), "--out", str(out)],
                           capture_output=True, text=True, timeout=600, cwd=ROOT,
                           env=dict(os.environ))
     assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_quick_case_study_report(tmp_path, domain_id):
+    out = run_quick_study("cases", tmp_path, domain_id)
     report = (out / "REPORT.md").read_text()
     for key in ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3"):
         assert (out / key / "frequencies.png").stat().st_size > 10_000
@@ -35,15 +41,7 @@ def test_quick_case_study_report(tmp_path, domain_id):
 
 
 def test_quick_delay_study_report(tmp_path, domain_id):
-    base = tmp_path / "base.yaml"
-    text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
-    base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
-    out = tmp_path / "report"
-    proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", "delays", "--quick",
-                           "--quiet", "--base", str(base), "--out", str(out)],
-                          capture_output=True, text=True, timeout=600, cwd=ROOT,
-                          env=dict(os.environ))
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = run_quick_study("delays", tmp_path, domain_id)
     report = (out / "REPORT.md").read_text()
     assert "| robust mixed |" in report and "(0.13)" in report   # our figure beside Table 4
     for key in ("d_mixed_0ms", "d_mixed_10ms"):

@@ -78,9 +78,8 @@ class AttackerNode(Node):
                 f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0))
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
-        self.pub = self.create_publisher(ct.msg_class(ct.ATTACK), ct.ATTACK.name, ct.qos_profile(ct.ATTACK))
-        self.create_subscription(ct.msg_class(ct.PMU), ct.PMU.name, self.pmu_callback,
-                                 ct.qos_profile(ct.PMU))
+        self.pub = ru.publisher(self, ct.ATTACK)
+        ru.subscription(self, ct.PMU, self.pmu_callback)
         self._msg = ct.msg_class(ct.ATTACK)()
         self.get_logger().info(f"attack {strategy} on buses {buses}")
 

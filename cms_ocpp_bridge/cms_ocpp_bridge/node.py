@@ -58,12 +58,9 @@ class CmsBridgeNode(Node):
             ocpp_mode=ocpp_mode, validate_every=validate_every)
         self.core = CmsBridge(config)
         self.names = list(ct.ev_channel_names(ev_buses))
-        self.pub = self.create_publisher(ct.msg_class(ct.EV_APPLIED), ct.EV_APPLIED.name,
-                                         ct.qos_profile(ct.EV_APPLIED))
-        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
-                                              ct.qos_profile(ct.DIAGNOSTICS))
-        self.create_subscription(ct.msg_class(ct.EV_COMMAND), ct.EV_COMMAND.name,
-                                 self.command_callback, ct.qos_profile(ct.EV_COMMAND))
+        self.pub = ru.publisher(self, ct.EV_APPLIED)
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        ru.subscription(self, ct.EV_COMMAND, self.command_callback)
         self._msg = ct.msg_class(ct.EV_APPLIED)()
         self._stamp_ns = 0
         self.create_timer(diag_period_s, self.diag_callback, clock=ru.steady_clock())

@@ -71,14 +71,10 @@ class DefenderNode(Node):
             self.get_logger().error(f"DISARMED, answering zeros: {self.core.disarm_reason}")
         self.names = list(ct.ev_channel_names(ev_buses))
         self.n_gen: int | None = None
-        self.pub_cmd = self.create_publisher(ct.msg_class(ct.EV_COMMAND), ct.EV_COMMAND.name,
-                                             ct.qos_profile(ct.EV_COMMAND))
-        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
-                                              ct.qos_profile(ct.DIAGNOSTICS))
-        self.create_subscription(ct.msg_class(ct.PMU), ct.PMU.name, self.pmu_callback,
-                                 ct.qos_profile(ct.PMU))
-        self.create_subscription(ct.msg_class(ct.STATE_ESTIMATE), ct.STATE_ESTIMATE.name,
-                                 self.estimate_callback, ct.qos_profile(ct.STATE_ESTIMATE))
+        self.pub_cmd = ru.publisher(self, ct.EV_COMMAND)
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        ru.subscription(self, ct.PMU, self.pmu_callback)
+        ru.subscription(self, ct.STATE_ESTIMATE, self.estimate_callback)
         self._msg = ct.msg_class(ct.EV_COMMAND)()
         self._stamp_ns = 0
         self._warned = dict(bad_frames=0, stale_answers=0, old_estimates=0, bad_estimates=0)

@@ -91,6 +91,20 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+def publisher(node: Node, topic):
+    """A publisher for a :class:`evshield.contract.Topic`: its type, name and QoS."""
+    from . import contract as ct
+
+    return node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic))
+
+
+def subscription(node: Node, topic, callback):
+    """A subscription to a :class:`evshield.contract.Topic`: its type, name and QoS."""
+    from . import contract as ct
+
+    return node.create_subscription(ct.msg_class(topic), topic.name, callback, ct.qos_profile(topic))
+
+
 def make_executor(kind: str | None = None):
     """rclpy's C++ ``EventsExecutor`` (default) or the ``SingleThreadedExecutor``.
 

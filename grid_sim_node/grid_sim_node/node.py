@@ -81,18 +81,13 @@ class GridSimNode(Node):
         self.gen_names = list(self.core.gen_names)
         self.status_every = max(1, int(round(self.status_period_s / frame_period_s)))
 
-        self.pub_clock = self.create_publisher(ct.msg_class(ct.CLOCK), ct.CLOCK.name, ct.qos_profile(ct.CLOCK))
-        self.pub_pmu = self.create_publisher(ct.msg_class(ct.PMU), ct.PMU.name, ct.qos_profile(ct.PMU))
-        self.pub_status = self.create_publisher(ct.msg_class(ct.RUN_STATUS), ct.RUN_STATUS.name,
-                                                ct.qos_profile(ct.RUN_STATUS))
-        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
-                                              ct.qos_profile(ct.DIAGNOSTICS))
-        self.create_subscription(ct.msg_class(ct.EV_APPLIED), ct.EV_APPLIED.name,
-                                 self.applied_callback, ct.qos_profile(ct.EV_APPLIED))
-        self.create_subscription(ct.msg_class(ct.ATTACK), ct.ATTACK.name,
-                                 self.attack_callback, ct.qos_profile(ct.ATTACK))
-        self.create_subscription(ct.msg_class(ct.RUN_CONTROL), ct.RUN_CONTROL.name,
-                                 self.control_callback, ct.qos_profile(ct.RUN_CONTROL))
+        self.pub_clock = ru.publisher(self, ct.CLOCK)
+        self.pub_pmu = ru.publisher(self, ct.PMU)
+        self.pub_status = ru.publisher(self, ct.RUN_STATUS)
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        ru.subscription(self, ct.EV_APPLIED, self.applied_callback)
+        ru.subscription(self, ct.ATTACK, self.attack_callback)
+        ru.subscription(self, ct.RUN_CONTROL, self.control_callback)
         self._clock_msg = ct.msg_class(ct.CLOCK)()
         self._pmu_msg = ct.msg_class(ct.PMU)()
 

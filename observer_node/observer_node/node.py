@@ -52,14 +52,10 @@ class ObserverNode(Node):
         mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
         self.core = StateObserver(mats, f_min_hz, f_max_hz)
         self.state_names = [f"x{i}" for i in range(mats.n_states)]
-        self.pub_est = self.create_publisher(ct.msg_class(ct.STATE_ESTIMATE), ct.STATE_ESTIMATE.name,
-                                             ct.qos_profile(ct.STATE_ESTIMATE))
-        self.pub_diag = self.create_publisher(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name,
-                                              ct.qos_profile(ct.DIAGNOSTICS))
-        self.create_subscription(ct.msg_class(ct.PMU), ct.PMU.name, self.pmu_callback,
-                                 ct.qos_profile(ct.PMU))
-        self.create_subscription(ct.msg_class(ct.EV_COMMAND), ct.EV_COMMAND.name,
-                                 self.command_callback, ct.qos_profile(ct.EV_COMMAND))
+        self.pub_est = ru.publisher(self, ct.STATE_ESTIMATE)
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        ru.subscription(self, ct.PMU, self.pmu_callback)
+        ru.subscription(self, ct.EV_COMMAND, self.command_callback)
         self._msg = ct.msg_class(ct.STATE_ESTIMATE)()
         self._pending: ct.PmuFrame | None = None
         self._pending_since = 0.0
