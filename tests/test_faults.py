@@ -1,4 +1,4 @@
-"""Faults on the full graph: an observer killed mid-run, an injected NaN PMU frame."""
+"""Faults on the full graph: an observer killed mid-run, an injected NaN PMU frame, a lost answer."""
 
 from __future__ import annotations
 
@@ -63,6 +63,24 @@ def test_nan_frame_never_reaches_the_bridge_or_the_plant(tmp_path, domain_id, re
     # the plant stayed finite after the bad frame, and the run had no missed deadline
     assert np.all(np.isfinite(f[seq > 700]))
     assert json.loads((run_dir / "metrics.json").read_text())["missed_deadlines"] == 0
+
+
+def test_lost_answer_the_plant_sends_the_frame_again(tmp_path, domain_id, real_gains, static_run):
+    """The attacker's answer to frame 600 is lost: the plant sends frame 600 again after
+    deadline_s, the attacker repeats its answer, and the run is the same as without the loss."""
+    sc = scenario(domain_id, real_gains, nodes__attacker={"drop_answer_seq": 600})
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet")
+    assert proc.returncode == 0, explain(proc, run_dir)
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert int(m["run_status"]["resent_frames"]) == 1 and m["missed_deadlines"] == 0
+    bag = Bag(run_dir / "bag")
+    seqs = [contract.unpack_pmu(msg, names=False).seq for msg in bag.messages[contract.PMU.name]]
+    assert seqs.count(600) == 2 and len(seqs) == 1502
+    seq, _, f = bag.pmu()
+    ref_seq, _, ref_f = Bag(static_run[1] / "bag").pmu()
+    keep = np.r_[True, np.diff(seq) > 0]                 # the repeated frame once
+    assert np.array_equal(seq[keep], ref_seq)
+    assert np.array_equal(f[keep], ref_f), "the lost answer changed the run"
 
 
 def test_node_dying_at_start_stops_the_run_with_its_log(tmp_path, domain_id, linear_model):

@@ -59,6 +59,8 @@ class AttackerNode(Node):
         n_modes = d("n_modes", 3, "dynamic: number of targeted modes")
         kick_s = d("kick_s", 0.1, "dynamic: duration of the opening kick, s")
         kick_fraction = d("kick_fraction", 0.1, "dynamic: opening kick, fraction of the budget")
+        self.drop_answer_seq = d("drop_answer_seq", -1, "test hook: the first answer to this frame "
+                                                        "is lost (-1 off)")
         common = dict(total_mw=total_mw, start_s=start_s, weights=weights,
                       stop_s=stop_s if stop_s >= 0 else float("inf"))
         if strategy == "none":
@@ -78,7 +80,7 @@ class AttackerNode(Node):
                 f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0))
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
-        self.pub = ru.publisher(self, ct.ATTACK)
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.ATTACK))
         ru.subscription(self, ct.PMU, self.pmu_callback)
         self._msg = ct.msg_class(ct.ATTACK)()
         self.get_logger().info(f"attack {strategy} on buses {buses}")
@@ -92,12 +94,18 @@ class AttackerNode(Node):
         except ct.ContractError as exc:
             self.get_logger().warning(f"PMU frame unreadable: {exc}", throttle_duration_sec=1.0)
             return
+        if self.answer.resend(frame.seq):
+            return
         ans = self.core.answer(frame.seq, frame.stamp_ns, self.period_ns, frame.f_hz)
         if not self._reported and getattr(self.core, "response", None) is not None:
             self._reported = True
             self.get_logger().info(f"reconnaissance: switching at {self.core.freq_hz:.3f} Hz")
-        self.pub.publish(ct.pack_plant_input(frame.seq, frame.stamp_ns, ans.p_mw, ans.delay_s,
-                                             self.names, self._msg))
+        msg = ct.pack_plant_input(frame.seq, frame.stamp_ns, ans.p_mw, ans.delay_s, self.names,
+                                  self._msg)
+        if frame.seq == self.drop_answer_seq:
+            self.answer.keep(frame.seq, msg)        # lost on the way; sent when the frame comes again
+        else:
+            self.answer.publish(frame.seq, msg)
         ru.trace("att_out", frame.seq)
 
 

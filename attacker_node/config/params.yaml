@@ -7,3 +7,4 @@ attacker:
     stop_s: -1.0                 # < 0: never
     # weights: []                  # [] = equal split   (rcl cannot read empty lists: leave commented)
     frame_period_s: 0.01
+    drop_answer_seq: -1          # test hook: the first answer to this frame is lost (-1: off)

@@ -58,7 +58,7 @@ class CmsBridgeNode(Node):
             ocpp_mode=ocpp_mode, validate_every=validate_every)
         self.core = CmsBridge(config)
         self.names = list(ct.ev_channel_names(ev_buses))
-        self.pub = ru.publisher(self, ct.EV_APPLIED)
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_APPLIED))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.EV_COMMAND, self.command_callback)
         self._msg = ct.msg_class(ct.EV_APPLIED)()
@@ -71,13 +71,15 @@ class CmsBridgeNode(Node):
         ru.trace("cms_cmd_in", -1)
         try:
             cmd = ct.unpack_ev_command(msg, names=False)
+            if self.answer.resend(cmd.seq):
+                return
             res = self.core.process(cmd.values)
         except (ct.ContractError, CmsError) as exc:
             self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
             return
         self._stamp_ns = cmd.stamp_ns
-        self.pub.publish(ct.pack_plant_input(cmd.seq, cmd.stamp_ns, res.applied, res.delay_s,
-                                             self.names, self._msg))
+        self.answer.publish(cmd.seq, ct.pack_plant_input(cmd.seq, cmd.stamp_ns, res.applied,
+                                                         res.delay_s, self.names, self._msg))
         ru.trace("cms_applied_out", cmd.seq)
 
     def diag_callback(self) -> None:

@@ -71,7 +71,7 @@ class DefenderNode(Node):
             self.get_logger().error(f"DISARMED, answering zeros: {self.core.disarm_reason}")
         self.names = list(ct.ev_channel_names(ev_buses))
         self.n_gen: int | None = None
-        self.pub_cmd = ru.publisher(self, ct.EV_COMMAND)
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_COMMAND))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
         ru.subscription(self, ct.STATE_ESTIMATE, self.estimate_callback)
@@ -90,6 +90,8 @@ class DefenderNode(Node):
             self.core.counters.bad_frames += 1
             self.get_logger().warning(f"PMU frame rejected: {exc}", throttle_duration_sec=1.0)
             return
+        if self.answer.resend(frame.seq):
+            return
         if self.n_gen is None:
             self.n_gen = frame.f_hz.size      # generator count fixed by the first frame
         self._publish(self.core.on_pmu(frame.seq, frame.stamp_ns, frame.f_hz, frame.stat, self.n_gen))
@@ -107,8 +109,8 @@ class DefenderNode(Node):
         if cmd is None:
             return
         self._stamp_ns = cmd.stamp_ns
-        self.pub_cmd.publish(ct.pack_ev_command(cmd.seq, cmd.stamp_ns, cmd.u, cmd.flags, self.names,
-                                                self._msg))
+        self.answer.publish(cmd.seq, ct.pack_ev_command(cmd.seq, cmd.stamp_ns, cmd.u, cmd.flags,
+                                                        self.names, self._msg))
         ru.trace("def_cmd_out", cmd.seq)
         c = vars(self.core.counters)
         for key, seen in self._warned.items():

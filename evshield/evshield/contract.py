@@ -75,10 +75,11 @@ Per frame ``k`` (sim time ``t_k = k * frame_period``):
    applied set-points k (``frame_id`` seq k, effect times = t_k + delays).
 5. attacker: on PMU k publishes attack load k (in parallel with 2-4).
 6. grid_sim holds at t_k until it has applied set-points k AND attack k
-   (matched by the ``seq`` in ``frame_id``), or until ``deadline_s`` of wall
-   time passed (then it counts a missed deadline and goes on with the inputs it
-   has); it then integrates [t_k, t_k+1], splitting at every effect time, and
-   publishes frame k+1.
+   (matched by the ``seq`` in ``frame_id``).  After ``deadline_s`` of wall
+   time without them it publishes frame k again (``resend_limit`` times; a
+   node that already answered frame k repeats its answer), then counts a
+   missed deadline and goes on with the inputs it has.  It then integrates
+   [t_k, t_k+1], splitting at every effect time, and publishes frame k+1.
 
 Run start / end
 ---------------

@@ -7,6 +7,8 @@
 * :func:`run` is the Jazzy ``main()``: an executor spun in short turns, clean exit on
   SIGINT/SIGTERM, a bad parameter or configuration printed as one line and a
   non-zero exit code, never a traceback.
+* :class:`FrameAnswer` keeps a node's last answer and sends it again when the
+  plant repeats that frame.
 """
 
 from __future__ import annotations
@@ -103,6 +105,37 @@ def subscription(node: Node, topic, callback):
     from . import contract as ct
 
     return node.create_subscription(ct.msg_class(topic), topic.name, callback, ct.qos_profile(topic))
+
+
+class FrameAnswer:
+    """A node's answer to the newest frame it answered, sent again if that frame comes again.
+
+    In lock-step the plant re-publishes a frame whose answers it misses after
+    ``deadline_s`` (an answer can be lost while discovery is still matching
+    endpoints at start-up).  A node that already answered that frame sends
+    the same message again instead of processing the frame twice.
+    """
+
+    def __init__(self, pub):
+        self.pub = pub
+        self.seq: int | None = None
+        self.msg = None
+
+    def keep(self, seq: int, msg) -> None:
+        """Keep ``msg`` as the answer to frame ``seq`` (without publishing it)."""
+        self.seq, self.msg = seq, msg
+
+    def publish(self, seq: int, msg) -> None:
+        """Publish ``msg`` as the answer to frame ``seq`` and keep it."""
+        self.pub.publish(msg)
+        self.keep(seq, msg)
+
+    def resend(self, seq: int) -> bool:
+        """Publish the kept answer again if frame ``seq`` is the one it answered."""
+        if self.seq is None or seq != self.seq:
+            return False
+        self.pub.publish(self.msg)
+        return True
 
 
 def make_executor(kind: str | None = None):

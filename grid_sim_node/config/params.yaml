@@ -7,6 +7,7 @@ grid_sim:
     frame_period_s: 0.01         # PMU frame period, s
     end_time_s: 30.0             # time of the last frame, s
     deadline_s: 0.5              # lock-step: wall time to wait for a frame's answers, s
+    resend_limit: 1              # lock-step: times a frame is sent again before going on without answers
     realtime: false              # pace to the wall clock instead of lock-step
     expect_ev: true              # lock-step waits for /evshield/ev_applied
     expect_attack: true          # lock-step waits for /evshield/attack

@@ -336,6 +336,7 @@ class GridCounters:
     late_inputs: int = 0            # inputs answering an earlier frame (after its deadline)
     rejected_inputs: int = 0        # wrong size / NaN / future frame
     missed_deadlines: int = 0       # frames that went on without all answers
+    resent_frames: int = 0          # frames sent again after deadline_s without all answers
     nan_injected: int = 0
     events: int = 0                 # topology events applied
 

@@ -37,6 +37,8 @@ class GridSimNode(Node):
         frame_period_s = d("frame_period_s", ct.FRAME_PERIOD_S, "PMU frame period, s")
         end_time_s = d("end_time_s", 30.0, "time of the last frame, s")
         deadline_s = d("deadline_s", 0.5, "lock-step: wall time to wait for a frame's answers, s")
+        self.resend_limit = d("resend_limit", 1, "lock-step: times a frame is sent again before "
+                                                 "going on without its answers")
         self.realtime = d("realtime", False, "pace frames to the wall clock instead of lock-step")
         self.expect_ev = d("expect_ev", True, "lock-step waits for applied EV set-points")
         self.expect_attack = d("expect_attack", True, "lock-step waits for the attacker's answer")
@@ -60,6 +62,8 @@ class GridSimNode(Node):
             raise GridSimError(f"plant must be one of {PLANTS}, got {plant!r}")
         if not deadline_s > 0:
             raise GridSimError(f"deadline_s must be > 0, got {deadline_s}")
+        if self.resend_limit < 0:
+            raise GridSimError("resend_limit must be >= 0")
         if self.min_subscribers < 0:
             raise GridSimError("min_subscribers must be >= 0")
         self.deadline_s = deadline_s
@@ -98,6 +102,7 @@ class GridSimNode(Node):
         self._ready_since: float | None = None
         self._created = time.monotonic()
         self._frame_sent = 0.0
+        self._resends = 0               # times the current frame was sent again
         self._finished_at: float | None = None
         self._t_first = 0.0
         self._frame_wall_s = 0.0          # summed wall time per frame, for the overhead figure
@@ -159,11 +164,18 @@ class GridSimNode(Node):
                     self._finished_at = now
         elif self.state == "running" and not self.realtime:
             if now - self._frame_sent > self.deadline_s:
+                resend = self._resends < self.resend_limit
                 self.get_logger().warning(
                     f"frame {self.core.seq}: answers missing after {self.deadline_s} s "
                     f"(ev={'ok' if self.core.answered(True, False) else 'missing'}, "
-                    f"attack={'ok' if self.core.answered(False, True) else 'missing'})")
-                self.advance(complete=False)
+                    f"attack={'ok' if self.core.answered(False, True) else 'missing'}); "
+                    + ("sending it again" if resend else "going on without them"))
+                if resend:
+                    self._resends += 1
+                    self.core.counters.resent_frames += 1
+                    self.publish_frame()
+                else:
+                    self.advance(complete=False)
 
     def realtime_callback(self) -> None:
         if self.state == "running":
@@ -214,6 +226,7 @@ class GridSimNode(Node):
             self._finished_at = time.monotonic()
             return
         self._frame_wall_s += time.monotonic() - t0
+        self._resends = 0
         self.publish_frame()
         if self.realtime and self.core.done:
             self.finish("finished")

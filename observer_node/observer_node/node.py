@@ -52,7 +52,7 @@ class ObserverNode(Node):
         mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
         self.core = StateObserver(mats, f_min_hz, f_max_hz)
         self.state_names = [f"x{i}" for i in range(mats.n_states)]
-        self.pub_est = ru.publisher(self, ct.STATE_ESTIMATE)
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.STATE_ESTIMATE))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
         ru.subscription(self, ct.EV_COMMAND, self.command_callback)
@@ -75,6 +75,8 @@ class ObserverNode(Node):
         except ct.ContractError as exc:
             self.core.counters.rejected += 1
             self.get_logger().warning(f"PMU frame rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.answer.resend(frame.seq):
             return
         if self._pending is not None:
             self._process(self._pending)
@@ -113,8 +115,8 @@ class ObserverNode(Node):
                                           throttle_duration_sec=1.0)
             return
         self._last_stamp_ns = frame.stamp_ns
-        self.pub_est.publish(ct.pack_state_estimate(frame.seq, frame.stamp_ns, x, self.state_names,
-                                                    self._msg))
+        self.answer.publish(frame.seq, ct.pack_state_estimate(frame.seq, frame.stamp_ns, x,
+                                                              self.state_names, self._msg))
         ru.trace("obs_est_out", frame.seq)
 
     def diag_callback(self) -> None:
