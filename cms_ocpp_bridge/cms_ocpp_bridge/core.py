@@ -9,8 +9,9 @@ Per command (one per PMU frame):
    ``resource_cap_mw`` every channel is scaled down by the same factor
    (paper section 5.2, a defender with fewer EVs than it thinks);
 2. each bus command is split equally over that bus's EVCS clusters and the
-   cluster set-points pass the *quantizer hook* (:class:`Quantizer`; identity
-   now, whole clusters of N EVs x per-EV rate later, paper section 5.4);
+   cluster set-points pass the *quantizer hook* (:class:`Quantizer`: identity,
+   or :class:`ClusterQuantizer`, whole clusters of N EVs x the per-EV rate,
+   paper section 5.4);
 3. one OCPP 2.1 ``SetChargingProfile`` request per cluster is built
    (:class:`OcppRequestBuilder`: ``ChargingProfile`` purpose TxDefaultProfile,
    kind Dynamic, one period with ``operationMode`` CentralSetpoint, signed
@@ -65,6 +66,32 @@ class IdentityQuantizer:
 
     def quantize(self, p_w, q_var):
         return p_w, q_var
+
+
+class ClusterQuantizer:
+    """Whole clusters only (paper sections 3.7, 5.4).
+
+    The utility addresses home and public EVCSs in clusters of ``evs_per_cluster``
+    EVs and cannot tell them apart, so each set-point is a whole number of
+    clusters, each switched by ``evs_per_cluster x rate_kw``: every request
+    cluster's P (W) and Q (var) is rounded to the nearest multiple of that unit.
+
+    Parameters
+    ----------
+    evs_per_cluster : int    EVs per utility cluster (paper: 10), >= 1
+    rate_kw : float          charging / V2G rate per EV, kW (paper: 24 kW average)
+    """
+
+    def __init__(self, evs_per_cluster: int, rate_kw: float):
+        if int(evs_per_cluster) != evs_per_cluster or evs_per_cluster < 1:
+            raise CmsError(f"evs_per_cluster must be an integer >= 1, got {evs_per_cluster}")
+        if not (np.isfinite(rate_kw) and rate_kw > 0):
+            raise CmsError(f"rate_kw must be finite and > 0, got {rate_kw}")
+        self.unit_w = float(evs_per_cluster) * float(rate_kw) * 1e3    # W per cluster
+
+    def quantize(self, p_w, q_var):
+        u = self.unit_w
+        return np.round(p_w / u) * u, np.round(q_var / u) * u
 
 
 class OcppSink(Protocol):
@@ -407,6 +434,6 @@ def default_clusters(n_ev: int, clusters: Sequence[int] | int) -> np.ndarray:
     return np.full(n_ev, arr[0]) if arr.size == 1 else arr
 
 
-__all__ = ["CmsBridge", "CmsConfig", "CmsError", "CmsResult", "CountingSink", "IdentityQuantizer",
+__all__ = ["CmsBridge", "CmsConfig", "CmsError", "ClusterQuantizer", "CmsResult", "CountingSink", "IdentityQuantizer",
            "OcppRequestBuilder", "Quantizer", "build_request", "request_payload", "validate_payload",
            "default_clusters", "EV_BUSES"]

@@ -19,7 +19,7 @@ from evshield import contract as ct
 from rclpy.node import Node
 
 from evshield import rosnode as ru
-from .core import CmsBridge, CmsConfig, CmsError, default_clusters
+from .core import CmsBridge, CmsConfig, CmsError, ClusterQuantizer, default_clusters
 
 
 class CmsBridgeNode(Node):
@@ -42,6 +42,8 @@ class CmsBridgeNode(Node):
         per_frame = d("uncertainty_per_frame", True, "redraw the uncertainty every frame (else once)")
         cap_mw = d("resource_cap_mw", 0.0, "total |P| available to the defender, MW (0 = no cap)")
         baseline = d("baseline_p_mw", [], "set-point baseline per bus, MW ([] = 0)")
+        cluster_evs = d("cluster_evs", 0, "quantize to whole clusters of this many EVs (0 = off)")
+        ev_rate_kw = d("ev_rate_kw", 24.0, "charging / V2G rate per EV, kW (cluster unit)")
         seed = d("seed", 0, "random seed for delays and uncertainty")
         ocpp_mode = d("ocpp_mode", "template", "'template', 'dataclass' or 'off'")
         validate_every = d("validate_every", 0, "schema-validate every n-th batch (0 = templates only)")
@@ -56,7 +58,7 @@ class CmsBridgeNode(Node):
             uncertainty_per_frame=per_frame, resource_cap_mw=cap_mw,
             baseline_p_mw=np.asarray(baseline, float) if baseline else None, seed=seed,
             ocpp_mode=ocpp_mode, validate_every=validate_every)
-        self.core = CmsBridge(config)
+        self.core = CmsBridge(config, ClusterQuantizer(cluster_evs, ev_rate_kw) if cluster_evs else None)
         self.names = list(ct.ev_channel_names(ev_buses))
         self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_APPLIED))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)

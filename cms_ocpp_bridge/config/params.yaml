@@ -15,6 +15,8 @@ cms_ocpp_bridge:
     uncertainty_per_frame: true
     resource_cap_mw: 0.0         # total |P| available, MW (0 = no cap)
     # baseline_p_mw: []            # set-point baseline per bus, MW ([] = 0)   (rcl cannot read empty lists: leave commented)
+    cluster_evs: 0               # whole clusters of this many EVs (paper 5.4: 10); 0 = no quantization
+    ev_rate_kw: 24.0             # charging / V2G rate per EV, kW (cluster unit = cluster_evs x this)
     seed: 0
     ocpp_mode: template          # 'template', 'dataclass' or 'off'
     validate_every: 0            # schema-validate every n-th batch (0 = templates only)

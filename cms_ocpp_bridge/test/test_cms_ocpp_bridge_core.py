@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cms_ocpp_bridge.core import (CmsBridge, CmsConfig, CmsError, OcppRequestBuilder, build_request,
-                                  request_payload, validate_payload)
+from cms_ocpp_bridge.core import (ClusterQuantizer, CmsBridge, CmsConfig, CmsError, OcppRequestBuilder,
+                                  build_request, request_payload, validate_payload)
 
 CAP = np.array([100.0, 40.0])
 
@@ -101,3 +101,22 @@ def test_rejects_bad_commands_and_config():
         make(uncertainty=1.5)
     with pytest.raises(CmsError, match="ocpp_mode"):
         OcppRequestBuilder(np.ones(2), mode="fast")
+
+
+def test_cluster_quantizer_sends_whole_clusters_of_ten_evs():
+    # 10 EVs x 24 kW = 240 kW per cluster; bus 3 has 4 request clusters, bus 4 has 2
+    cms = CmsBridge(CmsConfig(capacity_p_mw=CAP, capacity_q_mvar=CAP,
+                              clusters_per_bus=np.array([4, 2])), ClusterQuantizer(10, 24.0))
+    u = np.array([-1.0, 0.3, 0.5, -0.05])
+    res = cms.process(u)
+    periods = [p["chargingProfile"]["chargingSchedule"][0]["chargingSchedulePeriod"][0]
+               for p in res.payloads]
+    setpoints = np.array([p["setpoint"] for p in periods])
+    np.testing.assert_allclose(setpoints / 240e3, np.round(setpoints / 240e3), atol=1e-9)
+    # -1 MW over 4 clusters = -250 kW each -> one cluster (-240 kW) each; 0.5 MW over 2 -> 240 kW each
+    np.testing.assert_allclose(res.applied[0::2], [-0.96, 0.48])
+    assert np.all(np.abs(res.applied - u) <= 0.12 * np.array([4, 4, 2, 2]) + 1e-9)
+    with pytest.raises(CmsError, match="evs_per_cluster"):
+        ClusterQuantizer(0, 24.0)
+    with pytest.raises(CmsError, match="rate_kw"):
+        ClusterQuantizer(10, -1.0)

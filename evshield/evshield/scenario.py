@@ -22,6 +22,8 @@ Schema (every key optional except where marked; defaults shown by
     controller:
       gain_file: package://offline_synthesis/gains/mixed_robust
       enabled: true              # false = no mitigation (defender commands zero)
+      threshold_hz: 0.03         # the defender engages when any |Δf| exceeds this
+      case_check: true           # andes: refuse a gain designed for another case (false: on purpose)
     attack:
       type: static               # none | static | switching | dynamic (attacker_node strategies)
       start_s: 5.0
@@ -43,6 +45,8 @@ Schema (every key optional except where marked; defaults shown by
     ev:
       fleet_mw: 2064.0           # EV fleet spread over the 19 load buses by load
       resource_cap_mw: 0.0       # total |P| the defender really has, MW (0 = no cap)
+      cluster_evs: 0             # CMS sends whole clusters of this many EVs (0 = continuous)
+      rate_kw: 24.0              # charging / V2G rate per EV, kW
     faults:
       nan_frame_s: null          # a PMU frame at this time carries NaN (test hook)
       kill_node: null            # {node: observer, at_s: 10.0}: SIGKILL that node (test hook)
@@ -213,6 +217,10 @@ FIELDS: tuple[Field, ...] = (
     Field("controller.gain_file", "package://offline_synthesis/gains/mixed_robust", _path,
           "gain file (offline_synthesis.gainfile)"),
     Field("controller.enabled", True, _bool, "false: the defender commands zero (no mitigation)"),
+    Field("controller.threshold_hz", 0.03, _num(0.0, 1.0, open_lo=True),
+          "the defender engages when any |freq_dev_hz| exceeds this, Hz"),
+    Field("controller.case_check", True, _bool,
+          "andes: the observer refuses a gain designed for another case (false: on purpose)"),
     Field("attack.type", "static", _choice("none", "static", "switching", "dynamic"),
           "attack kind (paper section 4.2)"),
     Field("attack.start_s", 5.0, _num(0.0), "attack start, s"),
@@ -236,6 +244,8 @@ FIELDS: tuple[Field, ...] = (
     Field("ev.fleet_mw", 2064.0, _num(0.0, 100000.0, open_lo=True),
           "EV fleet, MW, spread over the load buses by load"),
     Field("ev.resource_cap_mw", 0.0, _num(0.0), "total |P| really available, MW (0 = no cap)"),
+    Field("ev.cluster_evs", 0, _int(0, 100000), "CMS sends whole clusters of this many EVs (0 = off)"),
+    Field("ev.rate_kw", 24.0, _num(0.0, 1000.0, open_lo=True), "charging / V2G rate per EV, kW"),
     Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
     Field("faults.kill_node", None, _kill, "SIGKILL a node at a sim time: {node, at_s}"),
     Field("metrics.window_start_s", None, _num(0.0, allow_none=True),

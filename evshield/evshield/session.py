@@ -91,12 +91,14 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     }
     observer = {"gain_file": gain, "frame_period_s": period}
     defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"]}
-    if sc["plant.type"] == "andes" and defender_enabled and sc["controller.enabled"]:
+    if (sc["plant.type"] == "andes" and defender_enabled and sc["controller.enabled"]
+            and sc["controller.case_check"]):
         # the gain must be for the case in use: the observer refuses another one
         from offline_synthesis.grid import DEFAULT_CASE, case_digest
         case = sc.resolve("plant.case") if sc["plant.case"] else Path(str(DEFAULT_CASE))
         observer["expected_case_hash"] = defender["expected_case_hash"] = case_digest(
             case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
+    defender["threshold_hz"] = sc["controller.threshold_hz"]
     if not (defender_enabled and sc["controller.enabled"]):
         defender["threshold_hz"] = 1.0e9          # never engages: commands stay zero
     mean_s, std_s = sc["delays.mean_ms"] / 1e3, sc["delays.std_ms"] / 1e3
@@ -106,7 +108,8 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
            "delay_max_s": (max_ms / 1e3) if max_ms is not None else mean_s + 3 * std_s,
            "delay_per": sc["delays.per"], "uncertainty": sc["uncertainty.ev_response"],
            "uncertainty_per_frame": sc["uncertainty.per_frame"], "seed": sc["uncertainty.seed"],
-           "ev_fleet_mw": sc["ev.fleet_mw"], "resource_cap_mw": sc["ev.resource_cap_mw"]}
+           "ev_fleet_mw": sc["ev.fleet_mw"], "resource_cap_mw": sc["ev.resource_cap_mw"],
+           "cluster_evs": sc["ev.cluster_evs"], "ev_rate_kw": sc["ev.rate_kw"]}
     attacker = {"strategy": sc["attack.type"], "attack_buses": buses,
                 "total_mw": sc["attack.magnitude_mw"], "start_s": sc["attack.start_s"],
                 "stop_s": sc["attack.stop_s"] if sc["attack.stop_s"] is not None else -1.0,
