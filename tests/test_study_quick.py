@@ -9,8 +9,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_quick_study(which: str, tmp_path, domain_id) -> Path:
-    """``evshield study WHICH --quick`` on this test's ROS domain; returns the report folder."""
+def run_quick_study(which: str, tmp_path, domain_id, expect_cached: bool = False) -> Path:
+    """``evshield study WHICH --quick`` on this test's ROS domain; returns the report folder.
+
+    With ``expect_cached``, every row must come from the cache of an earlier run."""
     base = tmp_path / "base.yaml"
     text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
     base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
@@ -20,6 +22,11 @@ def run_quick_study(which: str, tmp_path, domain_id) -> Path:
                           capture_output=True, text=True, timeout=600, cwd=ROOT,
                           env=dict(os.environ))
     assert proc.returncode == 0, proc.stderr[-3000:]
+    if expect_cached:
+        lines = proc.stderr.splitlines()
+        rows = [ln for ln in lines if ln.startswith("[study] ") and " min so far)" in ln]
+        reused = [ln for ln in lines if ln.endswith(": cached") or ": same run as " in ln]
+        assert rows and len(reused) == len(rows), proc.stderr[-3000:]
     return out
 
 

@@ -1,4 +1,4 @@
-"""``evshield study cases``: case studies 1-4 and the non-attack events, through the ROS graph."""
+"""``evshield study cases|delays|all``: the paper's studies through the ROS graph, with a report."""
 
 from __future__ import annotations
 
@@ -9,12 +9,17 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     p = sub.add_parser("study", help="run a study through the ROS graph and write its report")
-    p.add_argument("which", choices=("cases", "delays"),
+    p.add_argument("which", choices=("cases", "delays", "all"),
                    help="cases: case studies 1-4 and events; delays: Table 4 (attack 3 with "
-                        "communication delays)")
+                        "communication delays); all: every table and figure of the paper "
+                        "(Tables 2-4, Figs. 3, 23, 26, uncertainty, clustering, threshold, "
+                        "operating points, EV range and cost) and both of the above")
     p.add_argument("--quick", action="store_true",
-                   help="a subset (attacks 1 and 3, with and without the mixed controller, 15 s)")
-    p.add_argument("--out", default=None, help="report folder (default reports/<date>-<which>)")
+                   help="a subset of 15 s runs (cases, delays: attacks 1 and 3 / the mixed "
+                        "controller at 0 and 10 ms; all: one row of every family, 1 day of "
+                        "normal fluctuations)")
+    p.add_argument("--out", default=None,
+                   help="report folder (default reports/<date>-<which>; all: reports/<date>)")
     p.add_argument("--switching-hz", type=float, default=None,
                    help="skip the reconnaissance run and switch at this frequency, Hz")
     p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
@@ -27,9 +32,18 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     from . import studies as st
 
-    out_dir = Path(args.out or f"reports/{dt.date.today().isoformat()}-{args.which}").resolve()
+    today = dt.date.today().isoformat()
+    default = f"reports/{today}" if args.which == "all" else f"reports/{today}-{args.which}"
+    out_dir = Path(args.out or default).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     base = st.base_scenario(Path(args.base))
+    if args.which == "all":
+        from .study_all import run_all
+
+        report, ok = run_all(out_dir, base, args.quick, not args.quiet, args.switching_hz, args.only)
+        (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
+        print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
+        return 0 if ok else 1
     cases, quick = ((st.case_list(), st.QUICK) if args.which == "cases"
                     else (st.delay_case_list(), st.QUICK_DELAYS))
     keys = set(quick) if args.quick else set(args.only or [c.key for c in cases])

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -156,6 +157,91 @@ def ev_usage(t_s, p_mw, t_end_s: float | None = None) -> EvUsage:
     return EvUsage(energy_mwh=float((absum * dt).sum() / 3600.0),
                    net_energy_mwh=float((p.sum(axis=1) * dt).sum() / 3600.0),
                    peak_mw=float(absum.max()), peak_bus_mw=float(np.abs(p).max()))
+
+
+#: Energy per mile of range (paper section 3.7: 100 miles take 20 h at 1 kW), kWh/mile.
+KWH_PER_MILE = 0.2
+#: Quebec public charging (paper section 4.8, ref. [58]): station kW -> CAD per hour, billed per second.
+QUEBEC_TARIFFS_CAD_PER_H = {24.0: 7.53, 50.0: 12.77}
+
+
+@dataclasses.dataclass
+class EvImpact:
+    """What the mitigation costs one participating EV and the utility (paper sections 4.7-4.8).
+
+    Each bus's set-point is shared equally by its ``capacity / rate`` EVs, so an
+    EV's power deviation is ``P_bus / N_bus`` (kW, within ``±rate``).
+
+    Attributes
+    ----------
+    evs : int                        EVs at buses the defender used (N summed over those buses)
+    engaged_s : float                time the defender's set-points were non-zero, s
+    discharged_kwh : float           per EV: ∫ max(-Δp, 0) dt, V2G energy given
+    charged_kwh : float              per EV: ∫ max(Δp, 0) dt, extra energy taken
+    energy_lost_kwh : float          per EV: max(0, discharged - charged), net battery loss
+    charging_missed_kwh : float      per EV: rate × engaged_s, charging it did not get meanwhile
+    range_lost_miles : float         (lost + missed) / :data:`KWH_PER_MILE`
+    cost_per_ev_cad : dict           station kW -> price of recharging lost + missed there,
+                                     billed per whole second, CAD
+    utility_cost_cad : dict          station kW -> cost_per_ev × evs, CAD
+    """
+
+    evs: int
+    engaged_s: float
+    discharged_kwh: float
+    charged_kwh: float
+    energy_lost_kwh: float
+    charging_missed_kwh: float
+    range_lost_miles: float
+    cost_per_ev_cad: dict
+    utility_cost_cad: dict
+
+
+def ev_impact(t_s, p_mw, capacity_mw, rate_kw: float, t_end_s: float,
+              tariffs: dict | None = None, kwh_per_mile: float = KWH_PER_MILE) -> EvImpact:
+    """Per-EV energy, range and cost of the mitigation.
+
+    Parameters
+    ----------
+    t_s : (T,) array_like          times the applied set-points take effect, s, increasing
+    p_mw : (T, n) array_like       applied active EV power deviation per bus, MW
+    capacity_mw : (n,) array_like  EV capacity per bus, MW (N_bus = capacity / rate EVs)
+    rate_kw : float                charging / V2G rate per EV, kW
+    t_end_s : float                end of the last piece, s
+    tariffs : dict, optional       station kW -> CAD per hour (default Quebec, 24 / 50 kW)
+    kwh_per_mile : float           energy per mile of range, kWh
+
+    The per-EV figures are averages over the participating EVs, weighted by
+    their number at each bus.
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    p = np.array(p_mw, dtype=float, ndmin=2)
+    cap = np.asarray(capacity_mw, dtype=float).reshape(-1)
+    tariffs = QUEBEC_TARIFFS_CAD_PER_H if tariffs is None else tariffs
+    if not rate_kw > 0:
+        raise MetricsError(f"rate_kw must be > 0, got {rate_kw}")
+    if t.size and p.shape != (t.size, cap.size):
+        raise MetricsError(f"p_mw: expected ({t.size}, {cap.size}), found {p.shape}")
+    if t.size == 0:
+        p = np.zeros((0, cap.size))
+    n_ev = np.floor(cap * 1e3 / rate_kw)                     # EVs per bus
+    dt = np.diff(np.append(t, max(float(t_end_s), t[-1] if t.size else 0.0)))
+    used = (np.abs(p) > 1e-9).any(axis=0) & (n_ev > 0)
+    evs = int(n_ev[used].sum())
+    engaged_s = float(dt[(np.abs(p) > 1e-9).any(axis=1)].sum()) if t.size else 0.0
+    if evs == 0:
+        zero = {kw: 0.0 for kw in tariffs}
+        return EvImpact(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, zero, dict(zero))
+    dp_kw = p[:, used] * 1e3 / n_ev[used]                   # per-EV deviation, kW
+    w = n_ev[used] / n_ev[used].sum()
+    dis = float((np.maximum(-dp_kw, 0.0) * dt[:, None]).sum(axis=0) @ w) / 3600.0
+    chg = float((np.maximum(dp_kw, 0.0) * dt[:, None]).sum(axis=0) @ w) / 3600.0
+    lost = max(0.0, dis - chg)
+    missed = rate_kw * engaged_s / 3600.0
+    total = lost + missed
+    cost = {kw: math.ceil(total / kw * 3600.0 - 1e-9) * price / 3600.0 for kw, price in tariffs.items()}
+    return EvImpact(evs, engaged_s, dis, chg, lost, missed, total / kwh_per_mile, cost,
+                    {kw: c * evs for kw, c in cost.items()})
 
 
 def _pct(mit: np.ndarray | float, base: np.ndarray | float):

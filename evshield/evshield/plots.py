@@ -1,4 +1,5 @@
-"""PNG figures of a run, drawn like the paper's generator-frequency figures (Figs. 5-19).
+"""PNG figures: a run's generator frequencies, drawn like the paper's Figs. 5-19, and the
+curves and histograms of the studies (Figs. 3, 23, 26).
 
 One line per generator, frequency in Hz against time in s, the attack start
 marked; with a no-mitigation run, a second panel shows it on its own scale
@@ -43,10 +44,7 @@ def frequency_figure(path: str | Path, t_s, f_hz, names, *, title: str,
     attack_s : float, optional         attack start, drawn as a dotted line
     ev : (t_s, p_total_mw), optional   total EV power, drawn in a bottom panel
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     panels = 1 + (baseline is not None) + (ev is not None)
     fig, axes = plt.subplots(panels, 1, figsize=(8, 3.2 * panels), squeeze=False)
     axes = axes[:, 0]
@@ -67,6 +65,66 @@ def frequency_figure(path: str | Path, t_s, f_hz, names, *, title: str,
         if len(t_s):
             ax.set_xlim(float(t_s[0]), float(t_s[-1]))
     axes[0].legend(loc="upper right", fontsize=7, ncol=5, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def line_figure(path: str | Path, x, series: dict, *, xlabel: str, ylabel: str, title: str,
+                hlines: dict | None = None, step: bool = False, marker: str = "o") -> Path:
+    """One curve per entry of ``series`` (label -> (len(x),) array) against ``x``.
+
+    ``hlines`` (label -> y) are drawn dashed, e.g. a no-mitigation level or a threshold.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    x = np.asarray(x, dtype=float)
+    for label, y in series.items():
+        if step:
+            ax.step(x, np.asarray(y, dtype=float), where="post", linewidth=1.2, label=label)
+        else:
+            ax.plot(x, np.asarray(y, dtype=float), marker=marker, markersize=4, linewidth=1.2,
+                    label=label)
+    for i, (label, y) in enumerate((hlines or {}).items()):
+        ax.axhline(y, color=f"C{len(series) + i}", linestyle="--", linewidth=1.0, label=label)
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, linewidth=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def histogram_figure(path: str | Path, values, *, xlabel: str, title: str, bins: int = 60,
+                     vlines: dict | None = None) -> Path:
+    """Probability histogram of ``values`` (fraction of samples per bin), log count axis,
+    with labelled vertical lines (label -> x), e.g. a percentile and a threshold."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    v = np.asarray(values, dtype=float).reshape(-1)
+    ax.hist(v, bins=bins, weights=np.full(v.size, 1.0 / max(v.size, 1)), color="C0", alpha=0.8)
+    ax.set_yscale("log")
+    for i, (label, x) in enumerate((vlines or {}).items()):
+        ax.axvline(x, color=f"C{i + 1}", linestyle="--", linewidth=1.0, label=label)
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("probability")
+    ax.grid(True, linewidth=0.3)
+    if vlines:
+        ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)

@@ -47,6 +47,8 @@ Schema (every key optional except where marked; defaults shown by
       resource_cap_mw: 0.0       # total |P| the defender really has, MW (0 = no cap)
       cluster_evs: 0             # CMS sends whole clusters of this many EVs (0 = continuous)
       rate_kw: 24.0              # charging / V2G rate per EV, kW
+      time_of_day_h: null        # capacity from the EV fleet model at this hour (null = fleet_mw)
+      include_private: false     # with time_of_day_h: count private (home) EVCSs too
     faults:
       nan_frame_s: null          # a PMU frame at this time carries NaN (test hook)
       kill_node: null            # {node: observer, at_s: 10.0}: SIGKILL that node (test hook)
@@ -246,6 +248,9 @@ FIELDS: tuple[Field, ...] = (
     Field("ev.resource_cap_mw", 0.0, _num(0.0), "total |P| really available, MW (0 = no cap)"),
     Field("ev.cluster_evs", 0, _int(0, 100000), "CMS sends whole clusters of this many EVs (0 = off)"),
     Field("ev.rate_kw", 24.0, _num(0.0, 1000.0, open_lo=True), "charging / V2G rate per EV, kW"),
+    Field("ev.time_of_day_h", None, _num(0.0, 24.0, allow_none=True),
+          "EV capacity per bus from the fleet model at this hour (null = ev.fleet_mw by load)"),
+    Field("ev.include_private", False, _bool, "with ev.time_of_day_h: private EVCSs count too"),
     Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
     Field("faults.kill_node", None, _kill, "SIGKILL a node at a sim time: {node, at_s}"),
     Field("metrics.window_start_s", None, _num(0.0, allow_none=True),

@@ -119,12 +119,27 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     elif sc["attack.type"] == "dynamic":
         attacker["linear_model_path"] = str(sc.resolve("attack.model") if sc["attack.model"]
                                             else sc.resolve("plant.model"))
+    if sc["ev.time_of_day_h"] is not None:
+        cap = fleet_capacity_mw(sc["ev.time_of_day_h"], sc["ev.include_private"], sc["uncertainty.seed"])
+        for p in (defender, cms):
+            p["ev_capacity_mw"] = p["ev_capacity_mvar"] = cap
     recorder = {"output": str(bag_dir)}
     out = {"grid_sim": grid, "observer": observer, "defender": defender,
            "cms_ocpp_bridge": cms, "attacker": attacker, "recorder": recorder}
     for role in out:
         out[role].update(sc[f"nodes.{role}"])
     return out
+
+
+def fleet_capacity_mw(hour: float, include_private: bool, seed: int) -> list[float]:
+    """EV capacity per EV bus (MW, contract order) from the fleet model's day at ``hour``."""
+    import numpy as np
+    from offline_synthesis import fleet
+
+    profile = fleet.simulate_day(fleet.load_fleet_params(), np.random.default_rng(seed))
+    loads = [contract.NE39_LOAD_MW[b] for b in contract.EV_BUSES]
+    return [float(c) for c in fleet.available_capacity_mw(profile, hour, loads,
+                                                         include_private=include_private)]
 
 
 class _NoAliasDumper(yaml.SafeDumper):

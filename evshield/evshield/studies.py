@@ -237,14 +237,45 @@ def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 6
     return float(found[-1])
 
 
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def run_stamp(sc: scn.Scenario) -> str:
+    """What decides a run's outcome, as JSON: the scenario (without its name and output
+    folder) and the SHA-256 of every file it reads (gain file, plant model or case,
+    attacker model).  Two rows with the same stamp are the same run."""
+    nested = sc.to_nested()
+    nested.pop("name", None)
+    nested.pop("output_dir", None)
+    files = {}
+    for key in ("controller.gain_file", "plant.model", "plant.case", "attack.model"):
+        if not sc[key]:
+            continue
+        path = sc.resolve(key)
+        paths = [path.with_suffix(".npz"), path.with_suffix(".json")] \
+            if key == "controller.gain_file" else [path]
+        files[key] = [_sha256(p) if p.is_file() else "missing" for p in paths]
+    return json.dumps({"scenario": nested, "files": files}, sort_keys=True, default=str)
+
+
 def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
               progress: bool = True, duration_s: float | None = None) -> list[CaseResult]:
     """Run every case (baselines first) and write its metrics JSON and PNG.
 
     A row that fails is reported with its error; the others go on.  A row
-    whose run folder already has a ``metrics.json`` of the same scenario is
-    not run again (resume after an interruption).
+    whose run folder already holds a finished run of the same :func:`run_stamp`
+    is not run again (resume after an interruption), and a row with the same
+    stamp as an earlier row shares that row's run.
     """
+    import time
+
     from . import metrics as mt
     from .cmd_run import write_results
     from .session import run_once
@@ -253,6 +284,8 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
     order = sorted(cases, key=lambda c: c.baseline is not None)
     series: dict[str, object] = {}
     results: dict[str, CaseResult] = {}
+    first_of: dict[str, str] = {}           # stamp -> key of the row that ran it
+    t0 = time.monotonic()
     for i, case in enumerate(order, 1):
         values = _merge(base, case.values, {"name": case.key, "compare_no_mitigation": False})
         if duration_s is not None:
@@ -260,15 +293,24 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
         if values["attack"]["type"] == "switching":
             values["attack"]["freq_hz"] = switching_hz
         run_dir = out_dir / case.key
-        print(f"[study] {i}/{len(order)} {case.key}: {case.label}", file=sys.stderr, flush=True)
+        elapsed = time.monotonic() - t0
+        print(f"[study] {i}/{len(order)} {case.key}: {case.label} "
+              f"({elapsed / 60:.1f} min so far)", file=sys.stderr, flush=True)
         try:
             sc = scn.from_dict(values, base_dir=out_dir)
+            stamp = run_stamp(sc)
+            if stamp in first_of:
+                same = results[first_of[stamp]]
+                results[case.key] = CaseResult(case, same.run_dir, same.metrics, same.error)
+                series[case.key] = series.get(first_of[stamp])
+                print(f"[study] {case.key}: same run as {first_of[stamp]}", file=sys.stderr)
+                continue
             done = run_dir / "metrics.json"
-            stamp = json.dumps(sc.to_nested(), sort_keys=True, default=str)
             if done.exists() and (run_dir / "scenario.json").exists() and \
                     (run_dir / "scenario.json").read_text() == stamp:
                 metrics = json.loads(done.read_text())
                 series[case.key] = mt.load_series(run_dir / "bag")
+                print(f"[study] {case.key}: cached", file=sys.stderr)
             else:
                 if run_dir.exists():        # a stale or failed attempt: start the row afresh
                     shutil.rmtree(run_dir)
@@ -281,6 +323,7 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
                 metrics = json.loads(done.read_text())
                 series[case.key] = mt.load_series(run_dir / "bag")
                 (run_dir / "scenario.json").write_text(stamp)
+            first_of[stamp] = case.key
             results[case.key] = CaseResult(case, run_dir, metrics)
         except (ValueError, RuntimeError, OSError) as exc:
             results[case.key] = CaseResult(case, run_dir, None, str(exc).splitlines()[0])
@@ -317,6 +360,49 @@ def _fmt(x, digits=4):
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def results_table(results: list[CaseResult], base: dict | None = None) -> str:
+    """The Markdown table of rows: max / mean |Δf|, reduction, EV energy and peak, paper.
+
+    With the ``base`` scenario, each row also names its plant and controller."""
+    extra = " plant | controller |" if base is not None else ""
+    lines = ["| study | row |" + extra + " max \\|Δf\\| Hz | mean \\|Δf\\| Hz | "
+             "reduction max / mean | EV energy MWh | peak EV MW | paper |",
+             "|---|---|" + ("---|---|" if base is not None else "") + "---|---|---|---|---|---|"]
+    for r in results:
+        m = r.metrics
+        cells = ""
+        if base is not None:
+            cells = " {} | {} |".format(*plant_and_controller(_merge(base, r.case.values)))
+        if m is None:
+            lines.append(f"| {r.case.study} | {r.case.label} |{cells} failed: {r.error} | | | | | "
+                         f"{r.case.paper} |")
+            continue
+        red = m.get("reduction_pct")
+        red_s = f"{red['max']:.1f} % / {red['mean']:.1f} %" if red else "-"
+        ev = m.get("ev", {})
+        lines.append(f"| {r.case.study} | [{r.case.label}]({r.run_dir.name}/frequencies.png) |"
+                     f"{cells} {_fmt(m['overall']['max_abs_dev_hz'])} | "
+                     f"{_fmt(m['overall']['mean_abs_dev_hz'])} | {red_s} | "
+                     f"{_fmt(ev.get('energy_mwh'), 3)} | {_fmt(ev.get('peak_mw'), 1)} | "
+                     f"{r.case.paper} |")
+    lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
+              "plant); mean |Δf| over the attack window (from the attack start)."]
+    return "\n".join(lines)
+
+
+def plant_and_controller(values: dict) -> tuple[str, str]:
+    """('nonlinear (ANDES) ...' or 'linear ...', gain file name or 'none') of a row's scenario."""
+    plant = values.get("plant", {})
+    kind = "nonlinear (ANDES)" if plant.get("type") == "andes" else "linear"
+    if plant.get("case"):
+        kind += f", {Path(plant['case']).stem}"
+    if plant.get("type") == "andes" and plant.get("pss") is False:
+        kind += ", no PSS"
+    ctl = values.get("controller", {})
+    name = "none" if ctl.get("enabled") is False else Path(ctl.get("gain_file", "mixed_robust")).name
+    return kind, name
+
+
 def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
                     notes: list[str], summary: str = "",
                     differences: list[str] | None = None) -> str:
@@ -331,24 +417,7 @@ def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
                   f"**{switching_hz:.3f} Hz**.", ""]
     if summary:
         lines += [summary, ""]
-    lines += ["| study | row | max \\|Δf\\| Hz | mean \\|Δf\\| Hz | reduction max / mean | "
-              "EV energy MWh | peak EV MW | paper |", "|---|---|---|---|---|---|---|---|"]
-    for r in results:
-        m = r.metrics
-        if m is None:
-            lines.append(f"| {r.case.study} | {r.case.label} | failed: {r.error} | | | | | "
-                         f"{r.case.paper} |")
-            continue
-        red = m.get("reduction_pct")
-        red_s = f"{red['max']:.1f} % / {red['mean']:.1f} %" if red else "-"
-        ev = m.get("ev", {})
-        lines.append(f"| {r.case.study} | [{r.case.label}]({r.run_dir.name}/frequencies.png) | "
-                     f"{_fmt(m['overall']['max_abs_dev_hz'])} | "
-                     f"{_fmt(m['overall']['mean_abs_dev_hz'])} | {red_s} | "
-                     f"{_fmt(ev.get('energy_mwh'), 3)} | {_fmt(ev.get('peak_mw'), 1)} | "
-                     f"{r.case.paper} |")
-    lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
-              "plant); mean |Δf| over the attack window (from the attack start).", ""]
+    lines += [results_table(results), ""]
     if notes:
         lines += ["## Checks", ""] + [f"- {n}" for n in notes] + [""]
     lines += ["## Where the figures differ from the paper, and why", ""]

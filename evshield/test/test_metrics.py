@@ -81,3 +81,25 @@ def test_run_metrics_table_and_json(tmp_path):
     d = json.loads((tmp_path / "m.json").read_text())
     assert d["reduction_pct"]["max"] == pytest.approx(90.0) and d["scenario"] == "x"
     assert d["overall"]["max_abs_dev_hz"] == pytest.approx(0.02)
+
+
+def test_ev_impact_per_ev_energy_range_and_cost():
+    from evshield.metrics import ev_impact
+    # two buses of 2.4 MW (100 EVs of 24 kW each); bus 1 unused
+    t = np.array([0.0, 10.0, 20.0])
+    p = np.array([[-1.2, 0.0], [1.2, 0.0], [0.0, 0.0]])      # -12 kW per EV for 10 s, then +12 kW
+    imp = ev_impact(t, p, [2.4, 2.4], 24.0, t_end_s=30.0)
+    assert imp.evs == 100 and imp.engaged_s == 20.0
+    assert imp.discharged_kwh == pytest.approx(12 * 10 / 3600)
+    assert imp.charged_kwh == pytest.approx(12 * 10 / 3600) and imp.energy_lost_kwh == 0.0
+    assert imp.charging_missed_kwh == pytest.approx(24 * 20 / 3600)
+    assert imp.range_lost_miles == pytest.approx(imp.charging_missed_kwh / 0.2)
+    # recharging 0.1333 kWh: 20 s at 24 kW (7.53 CAD/h), 9.6 -> 10 billed s at 50 kW (12.77 CAD/h)
+    assert imp.cost_per_ev_cad[24.0] == pytest.approx(20 * 7.53 / 3600)
+    assert imp.cost_per_ev_cad[50.0] == pytest.approx(10 * 12.77 / 3600)
+    assert imp.utility_cost_cad[24.0] == pytest.approx(100 * imp.cost_per_ev_cad[24.0])
+    # the paper's example (section 4.8): 0.2 kWh missed costs 6.28 cents at 24 kW
+    paper = ev_impact(np.array([0.0]), np.array([[2.4]]), [2.4], 24.0, t_end_s=30.0)
+    assert round(paper.cost_per_ev_cad[24.0] * 100, 2) == 6.28
+    with pytest.raises(MetricsError, match="rate_kw"):
+        ev_impact(t, p, [2.4, 2.4], 0.0, t_end_s=30.0)
