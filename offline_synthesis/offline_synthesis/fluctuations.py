@@ -117,7 +117,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import dataclasses
 import math
 import re
@@ -453,47 +452,22 @@ Progress = Callable[[int, int], None]
 
 @contextlib.contextmanager
 def blas_threads(n: int | None):
-    """Limit the OpenBLAS libraries loaded in this process to ``n`` threads inside the block.
+    """Limit the BLAS libraries of this process to ``n`` threads inside the block.
 
     The simulators make many small matrix products; with OpenBLAS's threads
     competing with other processes for the cores they ran 10-15x slower than
     on one thread (1-day run: 22-29 s against 1.7 s on the 2-core machine),
-    and even uncontended one thread was as fast.  Finds the libraries in
-    ``/proc/self/maps`` and calls their ``*_set_num_threads`` (numpy's and
-    scipy's ``scipy_openblas`` builds, or a plain ``openblas``); restores the
-    previous counts on exit.  A no-op if ``n`` is None or none is found
-    (other BLAS, other OS).  The setting is process-wide while it lasts.
+    and even uncontended one thread was as fast.  ``threadpoolctl`` sets the
+    count and restores it on exit; a no-op if ``n`` is None.  The setting is
+    process-wide while it lasts.
     """
-    saved = []
-    if n is not None:
-        try:
-            with open("/proc/self/maps") as f:
-                paths = sorted({ln.split()[-1] for ln in f if "openblas" in ln.lower()
-                                and ln.split()[-1].startswith("/")})
-        except OSError:
-            paths = []
-        for path in paths:
-            try:
-                lib = ctypes.CDLL(path)
-            except OSError:
-                continue
-            for stem in ("scipy_openblas", "openblas"):
-                for suffix in ("64_", ""):
-                    get = getattr(lib, f"{stem}_get_num_threads{suffix}", None)
-                    put = getattr(lib, f"{stem}_set_num_threads{suffix}", None)
-                    if get is not None and put is not None:
-                        put.argtypes = [ctypes.c_int]
-                        saved.append((put, int(get())))
-                        put(int(n))
-                        break
-                else:
-                    continue
-                break
-    try:
+    if n is None:
         yield
-    finally:
-        for put, count in saved:
-            put(count)
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=int(n), user_api="blas"):
+        yield
 
 
 def _prepare(model, params, load_mw):
