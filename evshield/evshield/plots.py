@@ -79,6 +79,21 @@ def _pyplot():
     return plt
 
 
+def _finish(plt, fig, ax, path, title: str, xlabel: str, ylabel: str, legend: bool) -> Path:
+    """Title, labels, grid and legend of a one-axes figure; save it as PNG and close it."""
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, linewidth=0.3)
+    if legend:
+        ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def line_figure(path: str | Path, x, series: dict, *, xlabel: str, ylabel: str, title: str,
                 hlines: dict | None = None, step: bool = False, marker: str = "o") -> Path:
     """One curve per entry of ``series`` (label -> (len(x),) array) against ``x``.
@@ -96,16 +111,7 @@ def line_figure(path: str | Path, x, series: dict, *, xlabel: str, ylabel: str, 
                     label=label)
     for i, (label, y) in enumerate((hlines or {}).items()):
         ax.axhline(y, color=f"C{len(series) + i}", linestyle="--", linewidth=1.0, label=label)
-    ax.set_title(title, fontsize=10)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(True, linewidth=0.3)
-    ax.legend(fontsize=8, frameon=False)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, ax, path, title, xlabel, ylabel, legend=True)
 
 
 def histogram_figure(path: str | Path, values, *, xlabel: str, title: str, bins: int = 60,
@@ -119,14 +125,4 @@ def histogram_figure(path: str | Path, values, *, xlabel: str, title: str, bins:
     ax.set_yscale("log")
     for i, (label, x) in enumerate((vlines or {}).items()):
         ax.axvline(x, color=f"C{i + 1}", linestyle="--", linewidth=1.0, label=label)
-    ax.set_title(title, fontsize=10)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("probability")
-    ax.grid(True, linewidth=0.3)
-    if vlines:
-        ax.legend(fontsize=8, frameon=False)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, ax, path, title, xlabel, "probability", legend=bool(vlines))

@@ -1,4 +1,4 @@
-"""The generator-frequency PNG."""
+"""The generator-frequency PNG and the studies' curves and histogram."""
 
 import numpy as np
 
@@ -13,3 +13,16 @@ def test_png_is_written(tmp_path):
                          baseline=(t, 60 + 2 * (f - 60)), ev=(t, np.sin(t)))
     data = p.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_study_curves_and_histogram_are_written(tmp_path):
+    from evshield.plots import histogram_figure, line_figure
+
+    line = line_figure(tmp_path / "fig26.png", [0, 50, 100], {"robust mixed": [0.35, 0.13, 0.04]},
+                       xlabel="resources (%)", ylabel="max |Δf| (Hz)", title="Fig. 26",
+                       hlines={"no mitigation": 0.35})
+    hist = histogram_figure(tmp_path / "fig23.png", np.random.default_rng(0).gamma(9, 0.002, 5000),
+                            xlabel="per-minute max |Δf| (Hz)", title="Fig. 23",
+                            vlines={"threshold": 0.03})
+    for png in (line, hist):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
