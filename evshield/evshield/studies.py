@@ -36,6 +36,8 @@ ATTACKS = {
 #: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
 ATTACKER_PARAMS = {3: {"lambda_att": 0.2}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
 EVENTS = {"line": "trip_line 4 5 at 5.0", "gen": "trip_generator 39 at 5.0"}
+#: The defender's engagement threshold in every case-study row (paper section 4.9), Hz.
+ENGAGE_HZ = 0.03
 
 
 @dataclasses.dataclass(frozen=True)
@@ -447,8 +449,14 @@ def checks(results: list[CaseResult]) -> list[str]:
         k = f"cs4_mixed_a{n}"
         if k in m and m[k].get("reduction_pct"):
             red = m[k]["reduction_pct"]["max"]
-            out.append(f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
-                       f"({'meets' if red >= 95 else 'below'} the 95 % goal).")
+            text = (f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
+                    f"({'meets' if red >= 95 else 'below'} the 95 % goal)")
+            need = 0.05 * mx(f"cs2_a{n}") if f"cs2_a{n}" in m else None
+            if red < 95 and need is not None and need < ENGAGE_HZ:
+                text += (f"; 95 % would need max |Δf| <= {need:.4f} Hz, below the defender's "
+                         f"{ENGAGE_HZ} Hz engagement threshold, so no controller engaged at "
+                         "that threshold can reach it here")
+            out.append(text + ".")
     for n in (2, 3):
         vals = {c: mx(f"cs{3 if c != 'mixed' else 4}_{c}_a{n}") for c in ("h2", "hinf", "mixed")}
         if all(v is not None for v in vals.values()):
