@@ -352,9 +352,12 @@ DIFFERENCES = [
     "This bounds the reduction below the paper's 99 %.",
     "The defender engages only above 0.03 Hz (the paper's section 4.9 threshold, used here in "
     "every row), so the first part of each attack is not opposed.",
-    "The generator-39 trip row fails: ANDES cannot integrate past the trip (also with ANDES's "
-    "own Toggle), since bus 39 holds 1,104 MW of constant-power load and its machine is the "
-    "New York equivalent (M = 100).",
+    "Generator-39 trip: right after it, bus 39's 1,104 MW of constant-power load, fed by two "
+    "lines only, has no network solution (at most 98 % of the lost 866 MW can be carried; "
+    "voltage collapse at 0.73 pu). Case loads therefore become constant impedances below "
+    "0.8 pu (offline_synthesis.grid.LOW_VOLTAGE_PU, as PSS/E's PQBRAK; no other row goes below "
+    "it). The outcome depends on that limit: 0.7 pu collapses, 0.9 pu gives a shallower "
+    "nadir. The tripped machine's PMU reads the centre-of-inertia frequency.",
 ]
 
 

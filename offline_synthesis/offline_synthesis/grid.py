@@ -37,6 +37,12 @@ S_BASE_MVA = 100.0
 F_NOMINAL_HZ = 60.0
 #: Integration steps between Jacobian refreshes in :meth:`GridCase.advance`.
 JACOBIAN_REFRESH_STEPS = 10
+#: Bus voltage, pu, below which a case load is a constant impedance instead of a
+#: constant power (low-voltage load conversion, as ``pq2z`` with ``PQ.vmin`` does
+#: in ANDES's power flow and PQBRAK in PSS/E; ANDES's TDS has no such switch).
+LOW_VOLTAGE_PU = 0.8
+#: Load-model re-solves allowed per step before its modes are accepted.
+LOAD_MODE_PASSES = 4
 
 DEFAULT_CASE = resources.files("offline_synthesis") / "case" / "ieee39_evshield.xlsx"
 
@@ -83,7 +89,9 @@ class GridCase:
     -----
     Every EV and attack load is an extra ANDES ``PQ`` device with zero
     initial power, converted to constant power in time-domain simulation
-    (``p2p = q2q = 1``, ``p2z = q2z = 0``, no low-voltage conversion).
+    (``p2p = q2q = 1``).  The case loads become constant impedances below
+    :data:`LOW_VOLTAGE_PU` (see :meth:`_step`); above it, which is every
+    scenario that keeps the voltages up, the results are unchanged.
     Without that setting ANDES turns loads into constant impedances at
     ``t = 0`` and silently ignores later changes of their power.
     """
@@ -161,6 +169,19 @@ class GridCase:
             raise CaseError("time-domain initialization failed")
         self._ppf0 = ss.PQ.Ppf.v.copy()
         self._qpf0 = ss.PQ.Qpf.v.copy()
+        # the impedance part carries the low-voltage conversion only: with
+        # Req = Xeq = 0 unless a load is converted, P = Ppf + Req v^2 = Ppf
+        ss.PQ.Req.v[:] = 0.0
+        ss.PQ.Xeq.v[:] = 0.0
+        ss.PQ.config.p2z = 1.0
+        ss.PQ.config.q2z = 1.0
+        ss.PQ.refresh_inputs()
+        ss.PQ.refresh_inputs_arg()
+        #: case loads (not EV or attack loads) and their bus-voltage addresses
+        self._base_uid = np.array([k for k, i in enumerate(ss.PQ.idx.v)
+                                   if not str(i).startswith(("EV_", "ATK_"))], dtype=int)
+        self._base_vaddr = np.asarray(ss.PQ.v.a)[self._base_uid]
+        self._low_v = np.zeros(self._base_uid.size, dtype=bool)
         self._omega_addr = ss.GENROU.omega.a.copy()
         self._steps = 0
         self._initialized = True
@@ -237,7 +258,7 @@ class GridCase:
             for _ in range(7):
                 tds.h = h
                 dae.t += h
-                if tds.itm_step():
+                if self._step():
                     break
                 dae.t -= h
                 h *= 0.5
@@ -248,6 +269,74 @@ class GridCase:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
             ss.b_update(models)
             tds.do_switch()
+
+    def _step(self) -> bool:
+        """One trapezoid step with the case loads' low-voltage conversion.
+
+        A case load is a constant power at or above :data:`LOW_VOLTAGE_PU` and,
+        below it, the impedance that draws that power at :data:`LOW_VOLTAGE_PU`
+        (continuous at the limit).  A converged step is re-solved if its
+        voltages call for other load modes.  A step with no solution with the
+        present modes (constant power past the network's loadability, e.g.
+        losing the generator at bus 39) converts loads one by one, lowest
+        voltage first as seen in a step with every case load an impedance at
+        its present voltage, until it converges.  Returns whether it converged.
+        """
+        tds, dae = self.system.TDS, self.system.dae
+        if tds.itm_step():
+            return self._settle_load_modes()
+        modes = self._low_v.copy()
+        self._set_load_modes(np.ones_like(modes), v_pu=dae.y[self._base_vaddr])
+        if self._base_uid.size and tds.itm_step():
+            order = np.argsort(dae.y[self._base_vaddr])
+            self._restore_step()
+            low = modes.copy()
+            for k in order:
+                if low[k]:
+                    continue
+                low[k] = True
+                self._set_load_modes(low)
+                if tds.itm_step():
+                    return self._settle_load_modes()
+        self._set_load_modes(modes)
+        return False
+
+    def _settle_load_modes(self) -> bool:
+        """Re-solve a converged step until the load modes match its voltages."""
+        tds = self.system.TDS
+        for _ in range(LOAD_MODE_PASSES):
+            want = self.system.dae.y[self._base_vaddr] < LOW_VOLTAGE_PU
+            if np.array_equal(want, self._low_v):
+                break
+            prev = self._low_v.copy()
+            self._restore_step()
+            self._set_load_modes(want)
+            if not tds.itm_step():
+                # e.g. a converted load whose voltage is back above the limit but
+                # cannot be a constant power yet: keep the modes that converged
+                self._set_load_modes(prev)
+                return tds.itm_step()
+        return True
+
+    def _restore_step(self) -> None:
+        ss = self.system
+        ss.dae.x[:] = ss.TDS.x0
+        ss.dae.y[:] = ss.TDS.y0
+        ss.dae.f[:] = ss.TDS.f0
+        ss.vars_to_models()
+
+    def _set_load_modes(self, low, v_pu=None) -> None:
+        """Case loads with ``low`` set become impedances (at ``v_pu``, default the limit)."""
+        low = np.asarray(low, dtype=bool)
+        pq, k = self.system.PQ, self._base_uid
+        v2 = (np.full(k.size, LOW_VOLTAGE_PU) if v_pu is None else np.asarray(v_pu)) ** 2
+        pq.Ppf.v[k] = np.where(low, 0.0, self._ppf0[k])
+        pq.Qpf.v[k] = np.where(low, 0.0, self._qpf0[k])
+        pq.Req.v[k] = np.where(low, self._ppf0[k] / v2, 0.0)
+        pq.Xeq.v[k] = np.where(low, self._qpf0[k] / v2, 0.0)
+        if not np.array_equal(low, self._low_v) or v_pu is not None:
+            self.system.TDS.custom_event = True  # fresh Jacobian in every iteration
+        self._low_v = low.copy() if v_pu is None else self._low_v
 
     def trip_line(self, bus_a: int, bus_b: int) -> None:
         """Open every in-service line between ``bus_a`` and ``bus_b`` from now on."""
@@ -278,9 +367,20 @@ class GridCase:
         ss.TDS.custom_event = True
 
     def freq_hz(self) -> np.ndarray:
-        """Generator rotor frequencies, Hz, shape (10,), in :attr:`gen_names` order."""
+        """Generator rotor frequencies, Hz, shape (10,), in :attr:`gen_names` order.
+
+        A tripped machine's states freeze; its entry is then the inertia-weighted
+        centre-of-inertia frequency of the machines in service (what a PMU at its
+        bus, still connected to the grid, would see).
+        """
         self._require_init()
-        return self.system.dae.x[self._omega_addr] * F_NOMINAL_HZ
+        gen = self.system.GENROU
+        f = self.system.dae.x[self._omega_addr] * F_NOMINAL_HZ
+        on = np.asarray(gen.u.v) > 0
+        if not on.all() and on.any():
+            m = np.asarray(gen.M.v)
+            f = np.where(on, f, float(np.sum(m[on] * f[on]) / np.sum(m[on])))
+        return f
 
     # ---------------------------------------------------------- linearization
     def linearize(self) -> LinearModel:

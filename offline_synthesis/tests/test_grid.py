@@ -190,3 +190,39 @@ def test_generator_trip_of_a_pv_machine():
     assert np.all(f[survivors] < 60.0 - 0.01)  # lost generation: frequency falls
     with pytest.raises(CaseError, match="no in-service generator"):
         g.trip_generator(38)
+
+
+def test_generator_39_trip_integrates_with_the_low_voltage_load_conversion():
+    """Losing G39 leaves no constant-power solution at bus 39 (1,104 MW of load fed by two
+    lines): the case loads below LOW_VOLTAGE_PU become impedances and the run goes on."""
+    g = GridCase()
+    g.init()
+    g.advance(0.5)
+    g.trip_generator(39)
+    g.advance(4.0)
+    f = g.freq_hz()
+    assert np.all(np.isfinite(f))
+    on = [i for i, n in enumerate(g.gen_names) if n != "G39"]
+    assert np.all(f[on] < 60.0 - 0.05)                       # 866 MW lost: frequency falls
+    i39 = g.gen_names.index("G39")
+    assert f[on].min() <= f[i39] <= f[on].max()               # the tripped machine reads the COI
+    assert g._low_v.any()                                     # some case loads were converted
+
+
+def test_low_voltage_conversion_leaves_a_normal_run_unchanged(monkeypatch):
+    """An 800 MW attack keeps every voltage above the limit: the same frequencies, to the bit,
+    as a run that never converts a load."""
+    from offline_synthesis import grid as grid_module
+
+    def run():
+        g = GridCase()
+        g.init()
+        g.advance(0.5)
+        g.set_attack([200.0] * 4)
+        g.advance(3.0)
+        assert not g._low_v.any()
+        return g.freq_hz()
+
+    f = run()
+    monkeypatch.setattr(grid_module, "LOW_VOLTAGE_PU", 0.0)
+    assert np.array_equal(f, run())
