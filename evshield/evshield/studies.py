@@ -229,14 +229,25 @@ def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 6
                            "nodes": {"attacker": {"recon_s": recon_s}}})
     sc = scn.from_dict(values, base_dir=out_dir)
     run_dir = out_dir / "recon"
+    log = run_dir / "logs" / "attacker.log"
+    stamp = run_stamp(sc)
+
+    def found() -> list[str]:
+        return re.findall(r"reconnaissance: switching at ([0-9.]+) Hz",
+                          log.read_text(errors="replace") if log.exists() else "")
+
+    if (run_dir / "scenario.json").exists() and (run_dir / "scenario.json").read_text() == stamp \
+            and found():
+        print("[study] reconnaissance: cached", file=sys.stderr)
+        return float(found()[-1])
+    if run_dir.exists():                    # a stale or failed attempt
+        shutil.rmtree(run_dir)
     out = run_once(sc, run_dir, label="reconnaissance", progress=progress)
-    log = (run_dir / "logs" / "attacker.log")
-    found = re.findall(r"reconnaissance: switching at ([0-9.]+) Hz",
-                       log.read_text(errors="replace") if log.exists() else "")
-    if not out.ok or not found:
+    if not out.ok or not found():
         raise RuntimeError(f"reconnaissance run failed ({out.error or 'no frequency in the log'}); "
                            f"see {run_dir}")
-    return float(found[-1])
+    (run_dir / "scenario.json").write_text(stamp)
+    return float(found()[-1])
 
 
 def _sha256(path: Path) -> str:

@@ -464,15 +464,42 @@ def ev_impact_markdown(res, base: dict) -> str:
 
 
 DIFFERENCES_ALL = st.DIFFERENCES + [
-    "Table 2: the unmitigated impact grows about linearly with the magnitude, as in the paper, "
-    "but from the smaller base of our better-damped grid; the mixed controller removes a "
-    "roughly constant share (see the case-study notes on the effort weight).",
+    "Table 2: the unmitigated impact grows linearly with the magnitude, as in the paper, from "
+    "the smaller base of our better-damped grid (0.04-0.35 Hz against the paper's 0.17-1.58 Hz). "
+    "Mitigated, every row ends near the 0.03 Hz engagement threshold, so the reduction shrinks "
+    "with the attack (about 10-30 % at 100 MW, where the unmitigated max is only 0.03-0.04 Hz).",
+    "Table 3: for robust H2 and mixed, our gain limits match the paper's at sigma = -2 and -1 "
+    "and the lower limits at sigma = 1 and 2; at sigma >= 0 our upper limits are far larger "
+    "(the loop tolerates large gain increases) and the sigma = 0 lower limit smaller (0.04 "
+    "against 0.18). Our H-inf gain has the same margins as the others at negative sigma, where "
+    "the paper's is wider (0.20-0.29 lower limits).",
+    "Table 4: up to 10 ms of delay hardly changes our max |Δf| (+2-3 %), unlike the paper's "
+    "5-13x growth: our loop's crossover is well below 1/(10 ms), and the max is set by the "
+    "engagement threshold, not by the closed-loop residual.",
+    "EV-feedback uncertainty: ±5 % per channel, redrawn every frame, averages out through the "
+    "grid's inertia; it moves our max |Δf| by < 0.001 Hz for either controller, so Fig. 25's "
+    "robust-better-than-nominal is not visible here (the nominal mixed gain is even slightly "
+    "better: the robust design is more conservative).",
+    "Clustering: whole clusters of 10 EVs x 24 kW = 240 kW change the set-points by at most "
+    "0.73 MW (peak command 68 MW per bus), which leaves max and mean |Δf| unchanged to 4 digits; "
+    "the paper's drop from 99.5 % to 95.4 % is not reproduced.",
+    "Fig. 26: the max |Δf| falls steadily with the defender's resources; even 10 % of the attack "
+    "load still helps (the paper: no positive impact from 20 % down).",
+    "Threshold: with our assumed load noise (std 1 % of each bus's load per 1-s block) the "
+    "per-minute max reaches 0.0265 Hz (paper 0.022 Hz) and the rule (1.25 x the 99.99th "
+    "percentile, rounded up to 5 mHz) gives 0.035 Hz; a std of about 0.85 % would reproduce "
+    "the paper's 0.022 Hz, which is linear in it.",
     "The operating points scale every load, the generator dispatch and the generator ratings by "
     "one factor (offline_synthesis/offline_synthesis/case/README.md: with the dispatch alone the "
-    "8,214 MW point exceeds the case's capacity); the NSW grid's actual dispatch is not known.",
+    "8,214 MW point exceeds the case's capacity); the NSW grid's actual dispatch is not known. "
+    "As in the paper, the operating point changes the mitigation little, and the average "
+    "point's gain works at the other two.",
     "The fleet model's hourly rates and durations are calibrated to the paper's published "
     "aggregates (2,064 MW public average, 2,960 MW total average, 1,196 MW minimum at 03:30), "
     "not to the Hydro-Quebec records, which are not public (offline_synthesis/fleet/README.md).",
+    "EV cost: all 85,990 EVs of the average fleet take part (every bus is commanded), against "
+    "the paper's implied 33,000, so our utility total is larger; per EV the attack-2 figure "
+    "(6.28 c at 24 kW) equals the paper's.",
 ]
 
 
