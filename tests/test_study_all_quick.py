@@ -22,7 +22,7 @@ def test_quick_all_report_figures_and_cache(tmp_path, domain_id):
                     "Operating points", "EV fleet", "EV range and cost"):
         assert f"## {section}" in report or section in report, section
     for png in ("fig26_resources.png", "fig23_fluctuations.png", "fig3_fleet.png"):
-        assert (out / png).stat().st_size > 10_000, png
+        assert (out / png).stat().st_size > 4_000, png
         assert f"]({png})" in report
     # Table 2 row: the mixed controller cuts the 400 MW dynamic attack
     assert max_hz(out, "t2_a3_400_mixed") < max_hz(out, "t2_a3_400_nomit")

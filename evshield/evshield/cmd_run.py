@@ -131,9 +131,12 @@ def write_results(sc: scn.Scenario, run_dir: Path, out, base=None, baseline_seri
              "error": out.error, "wall_s": out.wall_s, "rtf": out.rtf,
              "discovery_s": out.ready_s}
     m.write_json(run_dir / "metrics.json", extra)
-    title = (f"Generator frequency - {sc['attack.type']} attack "
-             f"{sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s, "
-             f"{controller_label(sc)}")
+    what = ("no attack" if sc["attack.type"] == "none" else
+            f"{sc['attack.type']} attack {sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s")
+    events = [e for e in sc["nodes.grid_sim"].get("events", []) if str(e).strip()]
+    if events:
+        what += ", " + ", ".join(str(e).replace("_", " ") for e in events)
+    title = f"Generator frequency - {what}, {controller_label(sc)}"
     ev_total = (series.ev_t_s, series.ev_p_mw.sum(axis=1)) if series.ev_t_s.size else None
     plots.frequency_figure(
         run_dir / "frequencies.png", series.t_s, series.f_hz, series.gen_names, title=title,

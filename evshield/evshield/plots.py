@@ -66,10 +66,25 @@ def frequency_figure(path: str | Path, t_s, f_hz, names, *, title: str,
             ax.set_xlim(float(t_s[0]), float(t_s[-1]))
     axes[0].legend(loc="upper right", fontsize=7, ncol=5, frameon=False)
     fig.tight_layout()
+    return _save(plt, fig, Path(path))
+
+
+def compact_png(path: str | Path, colors: int = 64) -> Path:
+    """Rewrite a PNG with an adaptive palette of ``colors`` (line plots on white lose nothing
+    visible and shrink about 4x, which keeps committed reports small)."""
+    from PIL import Image
+
     path = Path(path)
+    with Image.open(path) as im:
+        small = im.convert("RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    small.save(path, optimize=True)
+    return path
+
+
+def _save(plt, fig, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return path
+    return compact_png(path)
 
 
 def _pyplot():
@@ -88,10 +103,7 @@ def _finish(plt, fig, ax, path, title: str, xlabel: str, ylabel: str, legend: bo
     if legend:
         ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, Path(path))
 
 
 def line_figure(path: str | Path, x, series: dict, *, xlabel: str, ylabel: str, title: str,

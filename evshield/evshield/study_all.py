@@ -380,7 +380,10 @@ def operating_points_markdown(res) -> str:
              f"{AVERAGE_POINT_MW} MW gain max Hz (reduction) |", "|---|---|---|---|---|"]
     for mw in OPERATING_POINTS_MW:
         for n in OP_ATTACKS:
-            cells = [_fmt(_mx(res, f"op{mw}_a{n}_nomit"))]
+            base_key = f"op{mw}_a{n}_nomit"
+            failed = res.get(base_key) is not None and res[base_key].metrics is None
+            cells = ["no solution: " + res[base_key].error.rsplit(": ", 1)[-1] if failed
+                     else _fmt(_mx(res, base_key))]
             for tag in ("own", "avg"):
                 key = f"op{mw}_a{n}_{tag}"
                 if tag == "avg" and mw == AVERAGE_POINT_MW:
@@ -497,6 +500,13 @@ DIFFERENCES_ALL = st.DIFFERENCES + [
     "The fleet model's hourly rates and durations are calibrated to the paper's published "
     "aggregates (2,064 MW public average, 2,960 MW total average, 1,196 MW minimum at 03:30), "
     "not to the Hydro-Quebec records, which are not public (offline_synthesis/fleet/README.md).",
+    "At 8,214 MW the unmitigated 800 MW static attack drives the grid to a voltage collapse: "
+    "the integration has no solution after 16.75 s, even with the case loads turning into "
+    "impedances below 0.8 pu; with either mitigating gain the run completes at 0.033 Hz.",
+    "Generator-39 trip without mitigation: the post-trip voltages hover at the 0.8 pu load "
+    "conversion limit and the loads' switching between constant power and impedance keeps a "
+    "slow oscillation (about 0.18 Hz, 0.2-0.4 Hz deep); the mixed controller holds 0.07 Hz "
+    "(paper: > 1 Hz without, 0.1 Hz with mitigation).",
     "EV cost: all 85,990 EVs of the average fleet take part (every bus is commanded), against "
     "the paper's implied 33,000, so our utility total is larger; per EV the attack-2 figure "
     "(6.28 c at 24 kW) equals the paper's.",
@@ -508,9 +518,12 @@ def report_all(results: list[CaseResult], base: dict, out_dir: Path, switching_h
     """``REPORT.md`` of ``evshield study all``."""
     res = {r.case.key: r for r in results}
     failed = [r for r in results if r.metrics is None]
+    runs = {r.run_dir.name: r.metrics.get("wall_s") or 0.0 for r in results if r.metrics}
     lines = [f"# EV-Shield: the paper's studies{' (quick subset)' if quick else ''}", "",
-             f"{len(results)} rows through the ROS graph in {wall_s / 60:.1f} min "
-             f"({len(failed)} failed). Every row runs on the nonlinear ANDES New England plant "
+             f"{len(results)} rows through the ROS graph ({len(runs)} distinct runs, "
+             f"{sum(runs.values()) / 60:.1f} min of lock-step running without process start-up; "
+             f"this invocation took {wall_s / 60:.1f} min, finished runs come from the cache; "
+             f"{len(failed)} failed). Every row runs on the nonlinear ANDES New England plant "
              "with PSS (unless it says otherwise); the normal-fluctuation study runs on the "
              "full-order linear model. Reproduce: `evshield study all"
              f"{' --quick' if quick else ''}`.", ""]

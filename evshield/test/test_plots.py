@@ -25,4 +25,4 @@ def test_study_curves_and_histogram_are_written(tmp_path):
                             xlabel="per-minute max |Δf| (Hz)", title="Fig. 23",
                             vlines={"threshold": 0.03})
     for png in (line, hist):
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 4_000
