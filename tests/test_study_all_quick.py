@@ -2,7 +2,9 @@
 its figures, then the same command again, which reuses every finished run."""
 
 import json
+import re
 
+import pytest
 import yaml
 from test_study_quick import run_quick_study
 
@@ -38,11 +40,14 @@ def test_quick_all_report_figures_and_cache(tmp_path, domain_id):
     # the operating point runs on its own case and gain, and the gain mitigates
     assert "ieee39_op8214" in json.dumps(json.loads((out / "op8214_a3_own" / "scenario.json").read_text()))
     assert metrics(out, "op8214_a3_own")["reduction_pct"]["max"] > 50.0
-    # the threshold row uses the threshold the fluctuation study found
-    thr = yaml.safe_load((out / "threshold_a3" / "params" / "defender.yaml").read_text())
-    thr_hz = thr["/**"]["ros__parameters"]["threshold_hz"]
-    assert f"threshold **{thr_hz:.4f} Hz**" in report
-    assert 0.0 < thr_hz < 0.2
+    # the threshold row uses the threshold the fluctuation study found (its run is shared with
+    # the mixed attack-3 row when that threshold is the default 0.03 Hz)
+    found = re.search(r"threshold \*\*([0-9.]+) Hz\*\*", report)
+    run = re.search(r"engaged above [0-9.]+ Hz: .*\(\[figure\]\(([^/]+)/frequencies.png\)\)", report)
+    assert found and run, "threshold section incomplete"
+    thr = yaml.safe_load((out / run.group(1) / "params" / "defender.yaml").read_text())
+    assert thr["/**"]["ros__parameters"]["threshold_hz"] == pytest.approx(float(found.group(1)))
+    assert 0.0 < float(found.group(1)) < 0.2
     # again: every row comes from the cache, and the report is written again
     run_quick_study("all", tmp_path, domain_id, expect_cached=True)
     assert "## Table 2" in (out / "REPORT.md").read_text()
