@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -50,3 +51,14 @@ def gain_file(arg: str | None) -> str:
     if not (g.exists() or any(g.with_name(g.name + e).exists() for e in (".npz", ".json"))):
         sys.exit(f"bench: gain file {g} does not exist (pass --gain-file)")
     return str(g)
+
+
+def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> argparse.ArgumentParser:
+    """The options every run benchmark takes: plant, duration, ROS domain, gain file, output."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--plant", choices=("andes", "linear"), default=plant)
+    ap.add_argument("--duration", type=float, default=duration_s)
+    ap.add_argument("--domain-id", type=int, default=domain_id)
+    ap.add_argument("--gain-file")
+    ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
+    return ap

@@ -12,10 +12,8 @@ observer -> estimate -> defender -> command -> CMS bridge -> applied.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
-from _common import LINEAR_MODEL, gain_file, run
+from _common import LINEAR_MODEL, gain_file, run, run_arguments
 
 GOAL_P99_MS = 2.0
 
@@ -40,12 +38,7 @@ def latencies_ms(bag_dir) -> np.ndarray:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--plant", choices=("andes", "linear"), default="linear")
-    ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--domain-id", type=int, default=61)
-    ap.add_argument("--gain-file")
-    ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
+    ap = run_arguments(__doc__, plant="linear", duration_s=20.0, domain_id=61)
     ap.add_argument("--bag", help="only analyse this existing bag (no run)")
     a = ap.parse_args()
     if a.bag:

@@ -11,20 +11,13 @@ seconds (the machine has 2 cores: the sum over nodes bounds the speed).
 
 from __future__ import annotations
 
-import argparse
-
-from _common import LINEAR_MODEL, gain_file, run
+from _common import LINEAR_MODEL, gain_file, run, run_arguments
 
 GOAL = 3.0
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--plant", choices=("andes", "linear"), default="andes")
-    ap.add_argument("--duration", type=float, default=30.0)
-    ap.add_argument("--domain-id", type=int, default=60)
-    ap.add_argument("--gain-file")
-    ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
+    ap = run_arguments(__doc__, plant="andes", duration_s=30.0, domain_id=60)
     a = ap.parse_args()
     sc = {"name": f"bench-rtf-{a.plant}", "duration_s": a.duration,
           "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0},

@@ -100,6 +100,7 @@ import enum
 from typing import Any, Iterable, Sequence
 
 import numpy as np
+from offline_synthesis.grid import LOAD_MW
 
 # --------------------------------------------------------------------------
 # nodes
@@ -134,12 +135,16 @@ EV_BUSES: tuple[int, ...] = (3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26,
 ATTACK_BUSES: tuple[int, ...] = (3, 4, 24, 29)
 """Buses of the paper's attacks 1-3 (section 4)."""
 
-NE39_LOAD_MW: dict[int, float] = {
-    3: 322.0, 4: 500.0, 7: 233.8, 8: 522.0, 12: 8.53, 15: 320.0, 16: 329.0, 18: 158.0,
-    20: 680.0, 21: 274.0, 23: 247.5, 24: 308.6, 25: 224.0, 26: 139.0, 27: 281.0,
-    28: 206.0, 29: 283.5, 31: 9.2, 39: 1104.0}
-"""Active load per bus (MW) of the project's case (MATPOWER case39 at the 19 load buses,
-6150.13 MW; see offline_synthesis/case/README.md). A test checks it against GridCase.load_mw."""
+NE39_LOAD_MW: dict[int, float] = LOAD_MW
+"""Active load per bus (MW) of the project's case (``offline_synthesis.grid.LOAD_MW``)."""
+
+
+def bus_loads_mw(buses: Sequence[int] = EV_BUSES) -> np.ndarray:
+    """Active load (MW) of each of ``buses``, (len(buses),) ndarray."""
+    try:
+        return np.array([NE39_LOAD_MW[b] for b in buses], dtype=float)
+    except KeyError as exc:
+        raise ContractError(f"bus {exc.args[0]} is not a load bus of the 39-bus case") from None
 
 EV_FLEET_MW = 2064.0
 """Average connected public EV load at 50 % penetration (paper section 4, 2,064 MW)."""
@@ -188,10 +193,7 @@ def default_ev_capacity_mw(buses: Sequence[int] = EV_BUSES, fleet_mw: float = EV
     -------
     (len(buses),) ndarray, MW.
     """
-    try:
-        load = np.array([NE39_LOAD_MW[b] for b in buses], dtype=float)
-    except KeyError as exc:
-        raise ContractError(f"bus {exc.args[0]} is not a load bus of the 39-bus case") from None
+    load = bus_loads_mw(buses)
     return fleet_mw * load / load.sum()
 
 

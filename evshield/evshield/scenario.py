@@ -259,6 +259,14 @@ FIELDS: tuple[Field, ...] = (
 )
 
 _BY_PATH = {f.path: f for f in FIELDS}
+
+
+def default(key: str) -> Any:
+    """The default value of the scenario key ``key`` (dotted)."""
+    if key not in _BY_PATH:
+        raise ScenarioError(f"unknown scenario key {key!r}")
+    return _BY_PATH[key].default
+
 _SECTIONS = {p.rsplit(".", 1)[0] for p in _BY_PATH if "." in p}
 for _s in list(_SECTIONS):
     while "." in _s:

@@ -137,8 +137,7 @@ def fleet_capacity_mw(hour: float, include_private: bool, seed: int) -> list[flo
     from offline_synthesis import fleet
 
     profile = fleet.simulate_day(fleet.load_fleet_params(), np.random.default_rng(seed))
-    loads = [contract.NE39_LOAD_MW[b] for b in contract.EV_BUSES]
-    return [float(c) for c in fleet.available_capacity_mw(profile, hour, loads,
+    return [float(c) for c in fleet.available_capacity_mw(profile, hour, contract.bus_loads_mw(),
                                                          include_private=include_private)]
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import json
 import re
 import shutil
@@ -37,7 +38,7 @@ ATTACKS = {
 ATTACKER_PARAMS = {3: {"lambda_att": 0.2}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
 EVENTS = {"line": "trip_line 4 5 at 5.0", "gen": "trip_generator 39 at 5.0"}
 #: The defender's engagement threshold in every case-study row (paper section 4.9), Hz.
-ENGAGE_HZ = 0.03
+ENGAGE_HZ = scn.default("controller.threshold_hz")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -295,7 +296,8 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
 
     by_key = {c.key: c for c in cases}
     order = sorted(cases, key=lambda c: c.baseline is not None)
-    series: dict[str, object] = {}
+    bags: dict[str, Path] = {}              # row key -> its bag
+    load = functools.lru_cache(maxsize=None)(mt.load_series)  # a baseline's bag, read once
     results: dict[str, CaseResult] = {}
     first_of: dict[str, str] = {}           # stamp -> key of the row that ran it
     t0 = time.monotonic()
@@ -315,14 +317,13 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
             if stamp in first_of:
                 same = results[first_of[stamp]]
                 results[case.key] = CaseResult(case, same.run_dir, same.metrics, same.error)
-                series[case.key] = series.get(first_of[stamp])
+                bags[case.key] = bags[first_of[stamp]]
                 print(f"[study] {case.key}: same run as {first_of[stamp]}", file=sys.stderr)
                 continue
             done = run_dir / "metrics.json"
             if done.exists() and (run_dir / "scenario.json").exists() and \
                     (run_dir / "scenario.json").read_text() == stamp:
                 metrics = json.loads(done.read_text())
-                series[case.key] = mt.load_series(run_dir / "bag")
                 print(f"[study] {case.key}: cached", file=sys.stderr)
             else:
                 if run_dir.exists():        # a stale or failed attempt: start the row afresh
@@ -331,12 +332,12 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
                 out = run_once(sc, run_dir, label=case.key, progress=progress)
                 if not out.ok:
                     raise RuntimeError(out.error)
-                bser = series.get(case.baseline) if case.baseline else None
+                bser = load(bags[case.baseline]) if case.baseline in bags else None
                 write_results(sc, run_dir, out, baseline_series=bser)
                 metrics = json.loads(done.read_text())
-                series[case.key] = mt.load_series(run_dir / "bag")
                 (run_dir / "scenario.json").write_text(stamp)
             first_of[stamp] = case.key
+            bags[case.key] = run_dir / "bag"
             results[case.key] = CaseResult(case, run_dir, metrics)
         except (ValueError, RuntimeError, OSError) as exc:
             results[case.key] = CaseResult(case, run_dir, None, str(exc).splitlines()[0])

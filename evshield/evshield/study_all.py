@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from offline_synthesis import operating_points as op
 
 from . import studies as st
 from .studies import Case, CaseResult, _attack, _ctl, _fmt, _merge
@@ -38,8 +39,8 @@ RESOURCE_PCTS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
 UNCERTAINTY = 0.05
 CLUSTER_EVS = 10
 #: Operating points (paper section 5.5, NSW December 2021): low, average, peak total load, MW.
-OPERATING_POINTS_MW = (5897, 6968, 8214)
-AVERAGE_POINT_MW = 6968
+OPERATING_POINTS_MW = tuple(int(mw) for mw in op.OPERATING_POINTS_MW)
+AVERAGE_POINT_MW = int(op.AVERAGE_LOAD_MW)
 OP_ATTACKS = (1, 3)
 FLEET_MIN_HOUR = 3.5
 
@@ -115,20 +116,14 @@ def threshold_case(threshold_hz: float) -> Case:
                 "cs2_a3", "rises to the 0.03 Hz threshold, then back to 0.01 Hz")
 
 
-def _op_files(mw: int) -> dict:
-    return {"case": f"package://offline_synthesis/case/ieee39_op{mw}.xlsx",
-            "model": f"package://offline_synthesis/case/ieee39_linear_op{mw}.npz",
-            "gain": f"package://offline_synthesis/gains/mixed_robust_op{mw}"}
-
-
 def operating_point_case_list() -> list[Case]:
     """Section 5.5: the grid at 5,897 / 6,968 / 8,214 MW with its own re-synthesized gain, and
     the average point's gain used at the other two (the observer's case check off on purpose)."""
     rows = []
-    avg = _op_files(AVERAGE_POINT_MW)
+    avg = op.operating_point_files(AVERAGE_POINT_MW)
     for mw in OPERATING_POINTS_MW:
-        f = _op_files(mw)
-        plant = {"plant": {"case": f["case"]}, "attack": {"model": f["model"]}}
+        f = op.operating_point_files(mw)
+        plant = {"plant": {"case": str(f.case)}, "attack": {"model": str(f.linear)}}
         for n in OP_ATTACKS:
             a = _merge(_attack(n), plant)
             if n != 3:
@@ -138,12 +133,12 @@ def operating_point_case_list() -> list[Case]:
                              _merge(a, _ctl(None))))
             rows.append(Case(f"op{mw}_a{n}_own", "operating point",
                              f"{mw} MW, attack {n}, robust mixed of this point",
-                             _merge(a, {"controller": {"enabled": True, "gain_file": f["gain"]}}),
+                             _merge(a, {"controller": {"enabled": True, "gain_file": str(f.gain_stem)}}),
                              nomit, "very little impact of the operating point"))
             if mw != AVERAGE_POINT_MW:
                 rows.append(Case(f"op{mw}_a{n}_avg", "operating point",
                                  f"{mw} MW, attack {n}, robust mixed of the {AVERAGE_POINT_MW} MW point",
-                                 _merge(a, {"controller": {"enabled": True, "gain_file": avg["gain"],
+                                 _merge(a, {"controller": {"enabled": True, "gain_file": str(avg.gain_stem),
                                                            "case_check": False}}), nomit))
     return rows
 
@@ -223,7 +218,7 @@ def threshold_study(days: float, seed: int, progress: bool = True,
     text = (f"every load bus's P deviates by a Gaussian block, redrawn every {params.block_s:g} s, "
             f"std {params.sigma_frac * 100:g} % of the bus load ({params.bit_generator}, seed "
             f"{res.seed}); {params.output_dt_s * 1e3:g} ms samples")
-    return ThresholdStudy(days, res.max_abs_dev_hz, float(np.percentile(res.max_abs_dev_hz, 99.99)),
+    return ThresholdStudy(days, res.max_abs_dev_hz, float(res.percentile(99.99)),
                           float(fl.threshold_hz(res)), wall, check, text)
 
 
@@ -403,7 +398,7 @@ def fleet_markdown(profile, res, out_dir: Path) -> str:
     from offline_synthesis import fleet
 
     from . import plots
-    from .contract import EV_BUSES, NE39_LOAD_MW
+    from .contract import bus_loads_mw
 
     if profile is None:
         return "Not run.\n"
@@ -414,8 +409,7 @@ def fleet_markdown(profile, res, out_dir: Path) -> str:
                       title="EV charging load over 24 h (paper Fig. 3)", marker="")
     total = profile.total_mw
     i_min = int(np.argmin(total))
-    loads = [NE39_LOAD_MW[b] for b in EV_BUSES]
-    cap = fleet.available_capacity_mw(profile, FLEET_MIN_HOUR, loads, include_private=True)
+    cap = fleet.available_capacity_mw(profile, FLEET_MIN_HOUR, bus_loads_mw(), include_private=True)
     lines = [f"- Public EVCS load: average {profile.public_mw.mean():,.0f} MW (paper 2,064 MW); "
              f"total with private: average {total.mean():,.0f} MW (paper 2,960 MW), minimum "
              f"{total[i_min]:,.0f} MW at {profile.t_h[i_min]:.2f} h (paper 1,196 MW at 3.5 h).",

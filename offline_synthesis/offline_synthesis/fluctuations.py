@@ -27,8 +27,8 @@ load"), so a load change of +1 MW at a bus is exactly an EV input of +1 MW
 ``Bd``, and the steady-state gain ``-C A^-1 B`` of every ``P`` channel is
 negative, about -2.8e-4 Hz/MW: more load, lower frequency).
 
-``P_i`` comes from :data:`NE39_LOAD_MW` (MATPOWER ``case39``, the values the
-case file uses, ``case/README.md``); another table can be passed as
+``P_i`` comes from :data:`offline_synthesis.grid.LOAD_MW` (MATPOWER ``case39``, the values
+the case file uses, ``case/README.md``); another table can be passed as
 ``load_mw``.
 
 Defaults and why (assumptions, not fitted to the paper's 0.022 Hz):
@@ -127,18 +127,13 @@ from typing import Callable
 import numpy as np
 
 from .errors import EVShieldError
+from .grid import LOAD_MW as NE39_LOAD_MW
 from .linear import LinearModel, c2d_zoh
 
 #: Length of the window of each maximum, s (paper: "each 1-minute window").
 MINUTE_S = 60.0
 #: Seconds per day.
 DAY_S = 86400.0
-#: Nominal active load per bus, MW: MATPOWER ``case39``, as set in
-#: ``case/ieee39_evshield.xlsx`` (see ``case/README.md``).
-NE39_LOAD_MW: dict[int, float] = {
-    3: 322.0, 4: 500.0, 7: 233.8, 8: 522.0, 12: 8.53, 15: 320.0, 16: 329.0, 18: 158.0,
-    20: 680.0, 21: 274.0, 23: 247.5, 24: 308.6, 25: 224.0, 26: 139.0, 27: 281.0,
-    28: 206.0, 29: 283.5, 31: 9.2, 39: 1104.0}
 #: Bit generators accepted by :class:`FluctuationParams`.
 BIT_GENERATORS = ("MT19937", "PCG64")
 #: Model input names that are active-power load channels; group 1 is the bus.
