@@ -6,8 +6,8 @@ No ROS import.  Times are integer nanoseconds of simulation time; loads in MW
 A strategy answers frame ``k`` (time ``t_k``) with the attack load for the
 interval ``[t_k, t_k+1)``: per channel a value and the delay after ``t_k`` at
 which it takes effect (before that the previous value holds).  Strategies
-get the frame's frequencies, so feedback (dynamic) attacks (paper section 2.2,
-attack 3) fit the same interface: subclass :class:`AttackStrategy` and add it
+get the frame's frequencies, so feedback attacks (paper section 2.2, attacks
+3 and 4: :class:`FrequencyFeedbackStrategy`) fit the same interface: subclass :class:`AttackStrategy` and add it
 to :data:`STRATEGIES`.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 
 from evshield.contract import ATTACK_BUSES, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
 
-from .dynamic import attack_step, design_dynamic_attack
+from .dynamic import attack_step, design_dynamic_attack, design_frequency_feedback_attack
 from .recon import chirp_mw, estimate_response, square_wave_mw
 
 
@@ -180,17 +180,109 @@ class SwitchingAttack(AttackStrategy):
         return AttackAnswer(self.on_mw * float(square_wave_mw(t_s, 1.0, self.freq_hz)), np.zeros(self.n))
 
 
-class DynamicAttackStrategy(AttackStrategy):
-    """Paper attacks 3 and 4: saturated feedback through the loads (after ref. [12]).
+def _attacker_model(model, buses):
+    """The attacker's model: ``model`` with ``Bd`` = the EV-bus P columns of ``B`` at ``buses``."""
+    from offline_synthesis.linear import LinearModel
+
+    cols = []
+    for b in buses:
+        name = f"P_EV{b}_MW"
+        if name not in model.input_names:
+            raise AttackError(f"the attacker's model has no load at bus {b}")
+        cols.append(model.input_names.index(name))
+    return LinearModel(A=model.A, B=model.B, Bd=model.B[:, cols], C=model.C, D=model.D,
+                       Dd=np.zeros((model.n_outputs, len(buses))), state_names=model.state_names,
+                       input_names=model.input_names,
+                       disturbance_names=tuple(f"P_ATK{b}_MW" for b in buses),
+                       output_names=model.output_names)
+
+
+class _FeedbackAttack(AttackStrategy):
+    """Common timing of the feedback attacks: zero before ``start_s``, a kick, ``stop_s``."""
+
+    def _timing(self, total_mw, weights, start_s, stop_s, kick_s, kick_fraction):
+        self.limit_mw = _split(self.n, total_mw, weights)
+        if not (start_s >= 0 and np.isfinite(start_s)):
+            raise AttackError(f"start_s must be >= 0, got {start_s}")
+        if not stop_s > start_s:
+            raise AttackError(f"stop_s ({stop_s}) must be after start_s ({start_s})")
+        self.start_ns, self.stop_ns = s_to_ns(start_s), (s_to_ns(stop_s) if np.isfinite(stop_s) else None)
+        if not kick_s >= 0:
+            raise AttackError(f"kick_s must be >= 0, got {kick_s}")
+        self.kick_ns = s_to_ns(kick_s)
+        if not 0 <= kick_fraction <= 1:
+            raise AttackError(f"kick_fraction must be in [0, 1], got {kick_fraction}")
+        self.kick_mw = kick_fraction * self.limit_mw
+        self.w = np.zeros(self.n)
+
+    def _gate(self, stamp_ns, w):
+        if stamp_ns < self.start_ns or (self.stop_ns is not None and stamp_ns >= self.stop_ns):
+            w = np.zeros(self.n)
+        elif stamp_ns < self.start_ns + self.kick_ns:
+            w = self.kick_mw.copy()
+        self.w = w
+        return AttackAnswer(w.copy(), np.zeros(self.n))
+
+
+class FrequencyFeedbackStrategy(_FeedbackAttack):
+    """Paper attacks 3 and 4: the measured frequencies fed back into the loads (refs [11] [12]).
+
+    At construction the attacker designs ``K_att`` on its model of the
+    undefended grid (:func:`attacker_node.dynamic.design_frequency_feedback_attack`:
+    the targeted swing modes moved to ``Re(s) > lambda_att``).  Every frame,
+    from ``start_s``, it applies ``clip(-K_att (f - 60)[sensors], -limit, limit)``
+    with ``limit`` each bus's share of ``total_mw``.  A grid at rest gives the
+    loop nothing to amplify, so the attack opens with a kick: ``kick_fraction``
+    of its budget for ``kick_s``; the oscillation then grows until the loads
+    saturate.  A frame with non-finite frequencies holds the last load.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The attacker's model; its loads are taken as the EV-bus ``P``
+        columns of ``B`` at the attacked buses (the same balance equations).
+    sensors : sequence of str or int, optional
+        Generators measured (output names such as ``'df_G30_Hz'`` or ``'G30'``,
+        or indices); None or ``['all']``: all.
+    modes : 'inter-area', 'all' or int
+        Targeted swing modes (see the design function).
+    """
+
+    def __init__(self, buses, model, total_mw: float = 800.0, start_s: float = 5.0, weights=None,
+                 lambda_att: float = 0.3, sensors=None, modes="inter-area", kick_s: float = 0.1,
+                 kick_fraction: float = 0.1, stop_s: float = float("inf"),
+                 frame_period_s: float = 0.01):
+        super().__init__(buses)
+        own = _attacker_model(model, self.buses)
+        self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
+        try:
+            self.design = design_frequency_feedback_attack(own, lambda_att=lambda_att,
+                                                           sensors=sensors, modes=modes,
+                                                           frame_period_s=frame_period_s)
+        except (ValueError, RuntimeError) as exc:
+            raise AttackError(f"frequency-feedback attack design failed: {exc}") from None
+        self.K = self.design.K
+
+    def answer(self, seq, stamp_ns, period_ns, f_hz):
+        if f_hz is not None and np.all(np.isfinite(f_hz)):
+            w = self.design.load_mw(np.asarray(f_hz, dtype=float) - NOMINAL_FREQ_HZ, self.limit_mw)
+        else:
+            w = self.w
+        return self._gate(stamp_ns, w)
+
+
+class DynamicAttackStrategy(_FeedbackAttack):
+    """Estimator attack (beyond the paper): saturated feedback of a modal estimate.
 
     At construction the attacker designs its gain on its model of the grid
     (:func:`attacker_node.dynamic.design_dynamic_attack`: the ``n_modes``
     electromechanical modes its loads excite most moved to ``Re(s) > lambda_att``).
     Every frame it updates its modal estimate from the frame's Δf and, from
     ``start_s``, applies ``clip(K z_hat, -limit, limit)`` with ``limit`` each
-    bus's share of ``total_mw``.  A grid at rest gives the loop nothing to
-    amplify, so the attack opens with a kick: ``kick_fraction`` of its budget
-    for ``kick_s``; the oscillation then grows until the loads saturate.
+    bus's share of ``total_mw``; it opens with the same kick as
+    :class:`FrequencyFeedbackStrategy`.  Its estimator loop is unstable by
+    itself (:func:`attacker_node.dynamic.estimator_attack_bound`), so no
+    feedback defender removes it.
 
     Parameters
     ----------
@@ -203,31 +295,13 @@ class DynamicAttackStrategy(AttackStrategy):
                  lambda_att: float = 0.2, n_modes: int = 3, kick_s: float = 0.1,
                  kick_fraction: float = 0.1, stop_s: float = float("inf")):
         super().__init__(buses)
-        from offline_synthesis.linear import LinearModel
-
-        cols = []
-        for b in self.buses:
-            name = f"P_EV{b}_MW"
-            if name not in model.input_names:
-                raise AttackError(f"the attacker's model has no load at bus {b}")
-            cols.append(model.input_names.index(name))
-        own = LinearModel(A=model.A, B=model.B, Bd=model.B[:, cols], C=model.C, D=model.D,
-                          Dd=np.zeros((model.n_outputs, self.n)), state_names=model.state_names,
-                          input_names=model.input_names,
-                          disturbance_names=tuple(f"P_ATK{b}_MW" for b in self.buses),
-                          output_names=model.output_names)
+        own = _attacker_model(model, self.buses)
+        self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         try:
             self.design = design_dynamic_attack(own, lambda_att=lambda_att, n_modes=n_modes)
         except (ValueError, RuntimeError) as exc:
-            raise AttackError(f"dynamic attack design failed: {exc}") from None
-        self.limit_mw = _split(self.n, total_mw, weights)
-        self.start_ns, self.stop_ns = s_to_ns(start_s), (s_to_ns(stop_s) if np.isfinite(stop_s) else None)
-        self.kick_ns = s_to_ns(kick_s)
-        if not 0 <= kick_fraction <= 1:
-            raise AttackError(f"kick_fraction must be in [0, 1], got {kick_fraction}")
-        self.kick_mw = kick_fraction * self.limit_mw
+            raise AttackError(f"estimator attack design failed: {exc}") from None
         self.z = np.zeros(self.design.modal.A.shape[0])
-        self.w = np.zeros(self.n)
 
     def answer(self, seq, stamp_ns, period_ns, f_hz):
         dt_s = period_ns / NS_PER_S
@@ -236,16 +310,11 @@ class DynamicAttackStrategy(AttackStrategy):
                                     self.w, dt_s, self.limit_mw)
         else:
             w = self.w
-        if stamp_ns < self.start_ns or (self.stop_ns is not None and stamp_ns >= self.stop_ns):
-            w = np.zeros(self.n)
-        elif stamp_ns < self.start_ns + self.kick_ns:
-            w = self.kick_mw.copy()
-        self.w = w
-        return AttackAnswer(w.copy(), np.zeros(self.n))
+        return self._gate(stamp_ns, w)
 
 
 STRATEGIES = {"none": NoAttack, "static": StaticAttack, "switching": SwitchingAttack,
-              "dynamic": DynamicAttackStrategy}
+              "dynamic": FrequencyFeedbackStrategy, "dynamic_estimator": DynamicAttackStrategy}
 """Strategy name (parameter ``strategy``) -> class."""
 
 

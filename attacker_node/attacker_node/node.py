@@ -1,8 +1,9 @@
 """attacker node: answers every PMU frame with the attack load per bus.
 
 Thin shell over :mod:`attacker_node.core`.  One answer per frame (also when
-the load is zero) so the grid's lock-step waits for it; feedback attacks will
-use the frame's frequencies.
+the load is zero) so the grid's lock-step waits for it; the feedback attacks
+('dynamic': frequency feedback, paper attacks 3 and 4; 'dynamic_estimator':
+modal-estimator feedback, beyond the paper) use the frame's frequencies.
 """
 
 from __future__ import annotations
@@ -14,11 +15,13 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+import numpy as np
 from evshield import contract as ct
 from rclpy.node import Node
 
 from evshield import rosnode as ru
 from .core import AttackError, make_strategy
+from .dynamic import estimator_attack_bound
 
 
 def load_attacker_model(path: str):
@@ -39,7 +42,8 @@ class AttackerNode(Node):
     def __init__(self):
         super().__init__(ct.NODE_NAMES["attacker_node"], **ru.NODE_OPTIONS)
         d = lambda *a: ru.declare(self, *a)  # noqa: E731
-        strategy = d("strategy", "static", "'none', 'static', 'switching' or 'dynamic'")
+        strategy = d("strategy", "static", "'none', 'static', 'switching', 'dynamic' (frequency "
+                                           "feedback) or 'dynamic_estimator'")
         buses = d("attack_buses", list(ct.ATTACK_BUSES), "attacked buses (channel order)")
         total_mw = d("total_mw", 800.0, "attack size (static step / switching on-level / dynamic "
                                         "saturation), MW, split over the buses")
@@ -55,10 +59,14 @@ class AttackerNode(Node):
         chirp_f1_hz = d("chirp_f1_hz", 3.0, "switching: chirp end frequency, Hz")
         model_path = d("linear_model_path", "", "dynamic: the attacker's LinearModel .npz "
                                                 "('' = the project's 39-bus linearization)")
-        lambda_att = d("lambda_att", 0.2, "dynamic: target region Re(s) > lambda_att, 1/s")
-        n_modes = d("n_modes", 3, "dynamic: number of targeted modes")
-        kick_s = d("kick_s", 0.1, "dynamic: duration of the opening kick, s")
-        kick_fraction = d("kick_fraction", 0.1, "dynamic: opening kick, fraction of the budget")
+        lambda_att = d("lambda_att", 0.3, "dynamic*: target region Re(s) > lambda_att, 1/s")
+        sensors = d("sensors", ["all"], "dynamic: generator frequencies fed back (output names, "
+                                        "e.g. 'G30' or 'df_G30_Hz'; ['all'] = every generator)")
+        modes = d("target_modes", "inter-area", "dynamic: targeted swing modes ('inter-area', "
+                                                "'all' or a count as a string)")
+        n_modes = d("n_modes", 3, "dynamic_estimator: number of targeted modes")
+        kick_s = d("kick_s", 0.1, "dynamic*: duration of the opening kick, s")
+        kick_fraction = d("kick_fraction", 0.1, "dynamic*: opening kick, fraction of the budget")
         self.drop_answer_seq = d("drop_answer_seq", -1, "test hook: the first answer to this frame "
                                                         "is lost (-1 off)")
         common = dict(total_mw=total_mw, start_s=start_s, weights=weights,
@@ -70,14 +78,28 @@ class AttackerNode(Node):
                           chirp_mw=chirp_mw, chirp_f0_hz=chirp_f0_hz, chirp_f1_hz=chirp_f1_hz)
         elif strategy == "dynamic":
             kwargs = dict(common, model=load_attacker_model(model_path), lambda_att=lambda_att,
+                          sensors=None if list(sensors) == ["all"] else list(sensors),
+                          modes=int(modes) if modes.isdigit() else modes, kick_s=kick_s,
+                          kick_fraction=kick_fraction, frame_period_s=frame_period_s)
+        elif strategy == "dynamic_estimator":
+            kwargs = dict(common, model=load_attacker_model(model_path), lambda_att=lambda_att,
                           n_modes=n_modes, kick_s=kick_s, kick_fraction=kick_fraction)
         else:
             kwargs = common
         self.core = make_strategy(strategy, buses, **kwargs)
         if strategy == "dynamic":
+            des = self.core.design
+            self.get_logger().info(
+                "frequency-feedback attack design: targeted eigenvalues " + ", ".join(
+                    f"{e0.real:.3f}{e0.imag:+.3f}j -> {e.real:.3f}{e.imag:+.3f}j"
+                    for e0, e in zip(des.open_loop_modes, des.targeted))
+                + f"; |K| {np.linalg.norm(des.K):.0f} MW/Hz (Frobenius), "
+                  f"{np.linalg.norm(des.K, 2):.0f} MW/Hz (2-norm)")
+        elif strategy == "dynamic_estimator":
             eig = self.core.design.closed_loop_eigenvalues
-            self.get_logger().info("dynamic attack design: targeted eigenvalues " + ", ".join(
-                f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0))
+            self.get_logger().info("estimator attack design: targeted eigenvalues " + ", ".join(
+                f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0)
+                + f"; its own loop's abscissa {estimator_attack_bound(self.core.design):.3f} 1/s")
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
         self.answer = ru.FrameAnswer(ru.publisher(self, ct.ATTACK))

@@ -1,11 +1,12 @@
-"""Switching and dynamic attack strategies in closed loop with the linear 39-bus model."""
+"""Switching and estimator attack strategies in closed loop with the linear 39-bus model."""
 
 from importlib import resources
 
 import numpy as np
 import pytest
 
-from attacker_node.core import AttackError, DynamicAttackStrategy, SwitchingAttack, make_strategy
+from attacker_node.core import (AttackError, DynamicAttackStrategy, SwitchingAttack,
+                                make_strategy)
 from offline_synthesis.linear import LinearModel, c2d_zoh
 
 PERIOD_NS = 10_000_000
@@ -59,10 +60,11 @@ def test_reconnaissance_finds_the_resonance_in_closed_loop(model):
     ((3, 4, 24, 29), None, 0.2),
     ((3, 4, 18, 39), [322.0, 500.0, 158.0, 1104.0], 0.5),
 ], ids=["attack3", "attack4"])
-def test_dynamic_attack_grows_until_saturation(model, buses, weights, lam):
+def test_estimator_attack_grows_until_saturation(model, buses, weights, lam):
     total = 800.0 if weights is None else 0.19 * sum(weights)
-    a = DynamicAttackStrategy(buses, model, total_mw=total, start_s=1.0, weights=weights,
-                              lambda_att=lam)
+    a = make_strategy("dynamic_estimator", buses, model=model, total_mw=total, start_s=1.0,
+                      weights=weights, lambda_att=lam)
+    assert isinstance(a, DynamicAttackStrategy)
     W, Y = run_closed_loop(model, a, 3000, buses)
     limit = a.limit_mw
     assert np.all(np.abs(W) <= limit + 1e-9)
