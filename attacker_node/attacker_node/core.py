@@ -180,7 +180,7 @@ class SwitchingAttack(AttackStrategy):
         return AttackAnswer(self.on_mw * float(square_wave_mw(t_s, 1.0, self.freq_hz)), np.zeros(self.n))
 
 
-def _attacker_model(model, buses):
+def attacker_model(model, buses):
     """The attacker's model: ``model`` with ``Bd`` = the EV-bus P columns of ``B`` at ``buses``."""
     from offline_synthesis.linear import LinearModel
 
@@ -253,7 +253,7 @@ class FrequencyFeedbackStrategy(_FeedbackAttack):
                  kick_fraction: float = 0.1, stop_s: float = float("inf"),
                  frame_period_s: float = 0.01):
         super().__init__(buses)
-        own = _attacker_model(model, self.buses)
+        own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         try:
             self.design = design_frequency_feedback_attack(own, lambda_att=lambda_att,
@@ -295,7 +295,7 @@ class DynamicAttackStrategy(_FeedbackAttack):
                  lambda_att: float = 0.2, n_modes: int = 3, kick_s: float = 0.1,
                  kick_fraction: float = 0.1, stop_s: float = float("inf")):
         super().__init__(buses)
-        own = _attacker_model(model, self.buses)
+        own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         try:
             self.design = design_dynamic_attack(own, lambda_att=lambda_att, n_modes=n_modes)

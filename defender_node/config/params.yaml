@@ -6,6 +6,7 @@ defender:
     ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
     threshold_hz: 0.03           # engage when any |freq_dev_hz| exceeds this, Hz
     release_hz: -1.0             # release below this, Hz (< 0: threshold_hz / 2)
+    always_engaged: false        # true: engaged from the first frame (paper sections 4.3-4.8)
     release_command_mw: 5.0      # ... and every |K x_hat| channel below this, MW/Mvar
     hold_time_s: 2.0             # release conditions must last this long, s
     ramp_time_s: 1.0             # ramp to zero over this, s

@@ -79,6 +79,8 @@ class DefenderConfig:
     stale_frames : int                no estimate for more than this many frames: answer from PMU alone
     max_age_frames : int              reject an estimate older than the newest frame by more than this
     f_min_hz, f_max_hz : float        physical range of a frequency, Hz
+    always_engaged : bool             engaged from the first frame, never released (the paper's
+                                      sections 4.3-4.8: no threshold); default False
     """
 
     capacity_p_mw: np.ndarray
@@ -94,6 +96,7 @@ class DefenderConfig:
     max_age_frames: int = 3
     f_min_hz: float = F_MIN_HZ
     f_max_hz: float = F_MAX_HZ
+    always_engaged: bool = False
 
     def __post_init__(self):
         p = np.asarray(self.capacity_p_mw, dtype=float).reshape(-1)
@@ -180,6 +183,9 @@ class Defender:
         self.n_states = K.shape[1]
         self.counters = DefenderCounters()
         self.mode = Mode.IDLE
+        if config.always_engaged:
+            self.mode = Mode.ENGAGED
+            self.counters.engagements = 1
         self._cap = config.capacity
         n = config.n_channels
         self._u = np.zeros(n)                 # last output
@@ -255,6 +261,8 @@ class Defender:
     # ------------------------------------------------------------- outputs
     def _update_mode(self, dev: np.ndarray, raw: np.ndarray | None) -> None:
         c = self.config
+        if c.always_engaged:
+            return
         peak = float(np.max(np.abs(dev)))
         if peak > c.threshold_hz:
             if self.mode is not Mode.ENGAGED:

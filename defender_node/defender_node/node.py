@@ -34,6 +34,8 @@ class DefenderNode(Node):
         ev_buses = d("ev_buses", list(ct.EV_BUSES), "EV buses (command channel order)")
         threshold_hz = d("threshold_hz", 0.03, "engage when any |freq_dev_hz| exceeds this, Hz")
         release_hz = d("release_hz", -1.0, "release below this, Hz (< 0: threshold_hz / 2)")
+        always_engaged = d("always_engaged", False, "engaged from the first frame, no threshold "
+                                                    "(paper sections 4.3-4.8)")
         release_command_mw = d("release_command_mw", 5.0, "... and every |K x_hat| channel below this, MW")
         hold_time_s = d("hold_time_s", 2.0, "release conditions must last this long, s")
         ramp_time_s = d("ramp_time_s", 1.0, "ramp to zero over this, s")
@@ -59,7 +61,7 @@ class DefenderNode(Node):
             threshold_hz=threshold_hz, release_hz=threshold_hz / 2 if release_hz < 0 else release_hz,
             release_command_mw=release_command_mw, hold_time_s=hold_time_s, ramp_time_s=ramp_time_s,
             hold_frames=hold_frames, stale_frames=stale_frames, max_age_frames=max_age_frames,
-            f_min_hz=f_min_hz, f_max_hz=f_max_hz)
+            f_min_hz=f_min_hz, f_max_hz=f_max_hz, always_engaged=always_engaged)
         g = load_gain_file(gain_file)
         disarm = ""
         if expected_case_hash and g.case_hash != expected_case_hash:
@@ -79,8 +81,9 @@ class DefenderNode(Node):
         self._stamp_ns = 0
         self._warned = dict(bad_frames=0, stale_answers=0, old_estimates=0, bad_estimates=0)
         self.create_timer(diag_period_s, self.diag_callback, clock=ru.steady_clock())
+        engage = "always engaged" if always_engaged else f"threshold {threshold_hz} Hz"
         self.get_logger().info(f"defender: K {g.K.shape}, controller {g.controller!r}, "
-                               f"threshold {threshold_hz} Hz, fleet {cap_p.sum():.0f} MW")
+                               f"{engage}, fleet {cap_p.sum():.0f} MW")
 
     def pmu_callback(self, msg) -> None:
         ru.trace("def_pmu_in", -1)

@@ -130,3 +130,14 @@ def test_bad_config(kw, match):
 def test_bad_capacity():
     with pytest.raises(DefenderError, match="one value per EV bus"):
         DefenderConfig(capacity_p_mw=CAP, capacity_q_mvar=CAP[:2])
+
+
+def test_always_engaged_commands_from_the_first_frame_and_never_releases():
+    d = make(always_engaged=True, hold_time_s=0.05, ramp_time_s=0.04)
+    c = frame(d, 0, 0.001, [1e-3, 0.0])             # far below the threshold: engaged anyway
+    assert d.mode is Mode.ENGAGED and c.flags[0] & ct.CMD_ENGAGED
+    np.testing.assert_allclose(c.u, 1.0)
+    for seq in range(1, 20):                          # calm frequency and small command
+        c = frame(d, seq, 0.0, [1e-4, 0.0])
+    assert d.mode is Mode.ENGAGED and d.counters.releases == 0
+    np.testing.assert_allclose(c.u, 0.1)

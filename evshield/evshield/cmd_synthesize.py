@@ -1,12 +1,41 @@
-"""``evshield synthesize``: design, verify and save an EV feedback gain file."""
+"""``evshield synthesize``: design, verify and save an EV feedback gain file (or tune one)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+import numpy as np
 
 from .cmd_model import linearized, progress
 
 CONTROLLERS = ("h2", "hinf", "mixed")
+#: The paper's attack 3 / 4 eigenvalue targets (attacker_node's defaults for its strategies).
+ATTACK_LAMBDA = {3: 0.3, 4: 0.5}
+
+
+def _positive(name):
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise ValueError(f"{name} must be a number, got {text!r}") from None
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be positive, got {text}")
+        return v
+    return parse
+
+
+def _nonneg(name):
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise ValueError(f"{name} must be a number, got {text!r}") from None
+        if not (v >= 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be >= 0, got {text}")
+        return v
+    return parse
 
 
 def add_parser(sub) -> None:
@@ -15,33 +44,140 @@ def add_parser(sub) -> None:
     which.add_argument("--controller", choices=CONTROLLERS)
     which.add_argument("--all-robust", action="store_true",
                        help="the three robust gains, as committed under "
-                            "offline_synthesis/offline_synthesis/gains/ (give that folder as --out)")
+                            "offline_synthesis/offline_synthesis/gains/ (give that folder as --out); "
+                            "with --tune each one is tuned")
     p.add_argument("--robust", action="store_true",
                    help="robust to EV-feedback uncertainty dB = H F E2 (equations 36, 38, 45-46)")
     p.add_argument("--order", type=int, default=30, help="reduced model order (Hankel truncation)")
     p.add_argument("--frame-period-s", type=float, default=0.01, help="PMU frame period, s")
+    p.add_argument("--r-rel", type=_positive("--r-rel"), default=0.1,
+                   help="effort weight r = R_REL * ||G_yw||_inf (Hz per MW; default 0.1)")
+    p.add_argument("--lam", type=_nonneg("--lam"), default=0.1,
+                   help="pole bound: closed-loop Re(s) <= -LAM, 1/s (eq. 19; default 0.1)")
+    p.add_argument("--eps", type=_nonneg("--eps"), default=0.2,
+                   help="per-channel EV-feedback uncertainty of robust designs (default 0.2)")
+    p.add_argument("--sampled", action="store_true",
+                   help="design for the sampled loop: discrete-time LMIs at the frame period "
+                        "(delta form; SCS / Clarabel take minutes)")
+    p.add_argument("--tune", action="store_true",
+                   help="sweep the effort weight (--weights), keep the most attenuating gain "
+                        "that passes; print the trade-off table")
+    p.add_argument("--weights", default=None, metavar="LIST",
+                   help="comma-separated r_rel values for --tune (default 0.1,0.05,0.03,0.02,"
+                        "0.015,0.01)")
     p.add_argument("--case", default=None, help="ANDES case file (default: the project's case)")
     p.add_argument("--out", required=True, metavar="PATH",
                    help="gain file stem (writes PATH.npz and PATH.json); with --all-robust: a folder")
     p.set_defaults(func=main)
 
 
+def paper_attacks(full, frame_period_s: float):
+    """The paper's four 800 MW attacks as :class:`offline_synthesis.tune.LinearAttack` laws
+    on the full linear model (attacks 3 and 4: the attacker_node frequency-feedback designs),
+    and the attack-3 gain on ``full.Bd`` (MW/Hz) for the attack-gain margin."""
+    from attacker_node.core import attacker_model
+    from attacker_node.dynamic import design_frequency_feedback_attack
+    from offline_synthesis.modes import EM_BAND_HZ
+    from offline_synthesis.tune import LinearAttack
+
+    from .studies import ATTACK4_BUSES, ATTACK4_LOADS_MW, ATTACK4_MW, ATTACKS
+
+    start_k = int(round(5.0 / frame_period_s))
+    kick_k = int(round(0.1 / frame_period_s))
+    buses = ATTACKS[1]["buses"]
+    share = np.full(len(buses), 800.0 / len(buses))
+    # the switching attack's frequency: the undefended grid's resonance in the EM band (what
+    # the attacker's chirp reconnaissance finds)
+    f_grid = np.linspace(EM_BAND_HZ[0], EM_BAND_HZ[1], 721)
+    mag = [np.linalg.norm(full.C @ np.linalg.solve(2j * np.pi * f * np.eye(full.n_states) - full.A,
+                                                   full.Bd).sum(axis=1)) for f in f_grid]
+    f_sw = float(f_grid[int(np.argmax(mag))])
+
+    def static(k, t, y):
+        return share if k >= start_k else 0 * share
+
+    def switching(k, t, y):
+        on = k >= start_k and math.sin(2 * math.pi * f_sw * (t - 5.0)) >= 0
+        return share if on else 0 * share
+
+    def feedback(att, limit):
+        def law(k, t, y):
+            if k < start_k:
+                return 0 * limit
+            if k < start_k + kick_k:
+                return 0.1 * limit
+            return np.clip(-att.K @ y, -limit, limit)
+        return law
+
+    out = [LinearAttack("attack 1 (static)", full.Bd, static),
+           LinearAttack(f"attack 2 (switching {f_sw:.3f} Hz)", full.Bd, switching)]
+    directions = {}
+    for n, bus_set, limit in ((3, buses, share),
+                              (4, ATTACK4_BUSES,
+                               ATTACK4_MW * np.asarray(ATTACK4_LOADS_MW) / sum(ATTACK4_LOADS_MW))):
+        own = attacker_model(full, bus_set)
+        att = design_frequency_feedback_attack(own, lambda_att=ATTACK_LAMBDA[n],
+                                               frame_period_s=frame_period_s)
+        out.append(LinearAttack(f"attack {n} (frequency feedback)", own.Bd, feedback(att, limit)))
+        if list(bus_set) == list(buses):
+            directions[f"attack {n}"] = att.K
+    return out, directions
+
+
 def main(args) -> int:
     from offline_synthesis.gainfile import save_gain_file
+    from offline_synthesis.lmi import SynthesisOptions
     from offline_synthesis.pipeline import design_controller
+    from offline_synthesis.tune import DEFAULT_WEIGHTS, format_table, tune
+
+    from .contract import EV_FLEET_MW
 
     if args.order < 1:
         raise ValueError(f"--order must be positive, got {args.order}")
+    if not (0 < args.frame_period_s < 1):
+        raise ValueError(f"--frame-period-s must be in (0, 1) s, got {args.frame_period_s}")
+    if not args.eps < 1:
+        raise ValueError(f"--eps must be below 1, got {args.eps}")
+    weights = DEFAULT_WEIGHTS
+    if args.weights is not None:
+        if not args.tune:
+            raise ValueError("--weights needs --tune")
+        weights = [_positive("--weights")(w) for w in args.weights.split(",") if w.strip()]
+        if not weights:
+            raise ValueError("--weights: no values given")
     jobs = ([(c, True, Path(args.out) / f"{c}_robust") for c in CONTROLLERS]
             if args.all_robust else [(args.controller, args.robust, Path(args.out))])
+    if args.sampled and any(c == "hinf" for c, _, _ in jobs):
+        raise ValueError("--sampled designs 'h2' and 'mixed' only (the H-inf effort channel "
+                         "has no sampled-loop LMI here); design hinf in continuous time")
     progress("loading the ANDES case and linearizing")
     grid, model = linearized(args.case)
+    attacks, directions = paper_attacks(model, args.frame_period_s)
+
     for controller, robust, stem in jobs:
         label = f"{controller}{' robust' if robust else ''}"
-        progress(f"{label}: synthesis of the order-{args.order} controller")
-        gain = design_controller(model, controller, robust, order=args.order,
-                                 frame_period_s=args.frame_period_s, case_hash=grid.case_hash,
-                                 progress=lambda msg, label=label: progress(f"{label}: {msg}"))
+
+        def design(r_rel, controller=controller, robust=robust, label=label):
+            opts = SynthesisOptions(r_rel=r_rel, lam=args.lam, eps=args.eps,
+                                    frame_period_s=args.frame_period_s if args.sampled else None)
+            progress(f"{label}: synthesis of the order-{args.order} controller, r_rel {r_rel:g}")
+            return design_controller(model, controller, robust, order=args.order,
+                                     frame_period_s=args.frame_period_s,
+                                     case_hash=grid.case_hash, options=opts,
+                                     attack_directions=directions,
+                                     progress=lambda msg: progress(f"{label}: {msg}"))
+
+        if args.tune:
+            best, rows = tune(design, model, controller, attacks, float(EV_FLEET_MW),
+                              np.arange(0, model.n_inputs, 2), weights,
+                              progress=lambda msg, label=label: progress(f"{label}: {msg}"))
+            print(f"## {label}: effort-weight trade-off "
+                  f"({'sampled' if args.sampled else 'continuous'} design)\n")
+            print(format_table(rows))
+            print(f"\nchosen: r_rel = {best.r_rel:g}\n", flush=True)
+            gain = best.gain
+        else:
+            gain = design(args.r_rel)
         stem.parent.mkdir(parents=True, exist_ok=True)
         save_gain_file(stem, gain)
         progress(f"{label}: verified gain written to {stem}.npz / {stem}.json")

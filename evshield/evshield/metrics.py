@@ -384,6 +384,8 @@ class RunMetrics:
     sim_end_s : float                last PMU frame time, s
     status : dict                    last run status counters
     reduction : Reduction or None    against the no-mitigation run, if one was made
+    tail_max_abs_dev_hz : float or None
+        max |Δf| over the last :data:`TAIL_S` of the run, Hz (does an attack die out?)
     """
 
     frequency: FrequencyMetrics
@@ -392,6 +394,7 @@ class RunMetrics:
     sim_end_s: float
     status: dict
     reduction: Reduction | None = None
+    tail_max_abs_dev_hz: float | None = None
 
     def to_dict(self) -> dict:
         f = self.frequency
@@ -405,6 +408,7 @@ class RunMetrics:
             "missed_deadlines": self.missed_deadlines,
             "ev": dataclasses.asdict(self.ev),
             "run_status": self.status,
+            "tail": {"window_s": TAIL_S, "max_abs_dev_hz": self.tail_max_abs_dev_hz},
         }
         if self.reduction is not None:
             r = self.reduction
@@ -425,6 +429,10 @@ class RunMetrics:
         Path(path).write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
 
 
+#: Length of the end window of ``RunMetrics.tail_max_abs_dev_hz``, s.
+TAIL_S = 10.0
+
+
 def run_metrics(series: RunSeries, window_start_s: float = 0.0,
                 baseline: RunSeries | None = None) -> RunMetrics:
     """:class:`RunMetrics` of a run (and its reduction against ``baseline``)."""
@@ -443,8 +451,11 @@ def run_metrics(series: RunSeries, window_start_s: float = 0.0,
         bm = frequency_metrics(baseline.t_s, baseline.dev_hz, baseline.gen_names,
                                (min(window_start_s, bend), bend))
         red = reduction(fm, bm)
+    tail = series.t_s >= end - TAIL_S
+    dev = np.asarray(series.dev_hz, dtype=float)[tail]
+    tail_max = float(np.nanmax(np.abs(dev))) if dev.size and np.isfinite(dev).any() else None
     return RunMetrics(fm, ev, int(missed) if missed not in (None, "") else None, end,
-                      series.status, red)
+                      series.status, red, tail_max)
 
 
 def format_table(m: RunMetrics) -> str:

@@ -23,15 +23,16 @@ Schema (every key optional except where marked; defaults shown by
       gain_file: package://offline_synthesis/gains/mixed_robust
       enabled: true              # false = no mitigation (defender commands zero)
       threshold_hz: 0.03         # the defender engages when any |Δf| exceeds this
+      always_engaged: false      # true: engaged from the first frame (paper sections 4.3-4.8)
       case_check: true           # andes: refuse a gain designed for another case (false: on purpose)
     attack:
-      type: static               # none | static | switching | dynamic (attacker_node strategies)
+      type: static               # none | static | switching | dynamic | dynamic_estimator
       start_s: 5.0
       magnitude_mw: 800.0        # total, split over the buses
       buses: [3, 4, 24, 29]
       stop_s: null               # end of the attack (null = never)
       freq_hz: 0.0               # switching: frequency (0 = the attacker's reconnaissance finds it)
-      model: ""                  # dynamic: the attacker's LinearModel ("" = plant.model)
+      model: ""                  # dynamic*: the attacker's LinearModel ("" = plant.model)
     delays:                      # CMS -> EV communication delay (command to effect)
       type: fixed                # fixed | gaussian (truncated to [0, max_ms] by redrawing)
       mean_ms: 0.0               # the fixed delay, or the Gaussian mean
@@ -221,9 +222,12 @@ FIELDS: tuple[Field, ...] = (
     Field("controller.enabled", True, _bool, "false: the defender commands zero (no mitigation)"),
     Field("controller.threshold_hz", 0.03, _num(0.0, 1.0, open_lo=True),
           "the defender engages when any |freq_dev_hz| exceeds this, Hz"),
+    Field("controller.always_engaged", False, _bool,
+          "engaged from the first frame, no threshold (the paper's sections 4.3-4.8)"),
     Field("controller.case_check", True, _bool,
           "andes: the observer refuses a gain designed for another case (false: on purpose)"),
-    Field("attack.type", "static", _choice("none", "static", "switching", "dynamic"),
+    Field("attack.type", "static", _choice("none", "static", "switching", "dynamic",
+                                           "dynamic_estimator"),
           "attack kind (paper section 4.2)"),
     Field("attack.start_s", 5.0, _num(0.0), "attack start, s"),
     Field("attack.magnitude_mw", 800.0, _num(0.0, 6000.0), "total attack load, MW"),
@@ -232,7 +236,7 @@ FIELDS: tuple[Field, ...] = (
     Field("attack.freq_hz", 0.0, _num(0.0, 50.0),
           "switching: frequency, Hz (0 = found by the attacker's reconnaissance)"),
     Field("attack.model", "", _path,
-          "dynamic: the attacker's LinearModel .npz ('' = plant.model)"),
+          "dynamic, dynamic_estimator: the attacker's LinearModel .npz ('' = plant.model)"),
     Field("delays.type", "fixed", _choice(*DELAY_TYPES), "CMS -> EV delay law"),
     Field("delays.mean_ms", 0.0, _num(0.0, 1000.0), "fixed delay, or Gaussian mean, ms"),
     Field("delays.std_ms", 0.0, _num(0.0, 1000.0), "Gaussian standard deviation, ms"),

@@ -99,8 +99,10 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         observer["expected_case_hash"] = defender["expected_case_hash"] = case_digest(
             case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
     defender["threshold_hz"] = sc["controller.threshold_hz"]
+    defender["always_engaged"] = sc["controller.always_engaged"]
     if not (defender_enabled and sc["controller.enabled"]):
         defender["threshold_hz"] = 1.0e9          # never engages: commands stay zero
+        defender["always_engaged"] = False
     mean_s, std_s = sc["delays.mean_ms"] / 1e3, sc["delays.std_ms"] / 1e3
     max_ms = sc["delays.max_ms"]
     cms = {"delay_mode": sc["delays.type"], "delay_s": mean_s, "delay_mean_s": mean_s,
@@ -116,7 +118,7 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
                 "frame_period_s": period}
     if sc["attack.type"] == "switching":
         attacker["freq_hz"] = sc["attack.freq_hz"]
-    elif sc["attack.type"] == "dynamic":
+    elif sc["attack.type"] in ("dynamic", "dynamic_estimator"):
         attacker["linear_model_path"] = str(sc.resolve("attack.model") if sc["attack.model"]
                                             else sc.resolve("plant.model"))
     if sc["ev.time_of_day_h"] is not None:

@@ -18,6 +18,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from . import scenario as scn
 
 #: EV buses and the default per-bus capacity come from the topic contract.
@@ -35,7 +37,15 @@ ATTACKS = {
     4: {"type": "dynamic", "magnitude_mw": ATTACK4_MW, "buses": ATTACK4_BUSES},
 }
 #: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
-ATTACKER_PARAMS = {3: {"lambda_att": 0.2}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
+ATTACKER_PARAMS = {3: {"lambda_att": 0.3}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
+#: The estimator attack, beyond the paper (attacker_node 'dynamic_estimator'): its own observer
+#: closed with its gain has an eigenvalue at +0.209 1/s, which no feedback defender can move.
+ESTIMATOR_ATTACK = {"attack": {"type": "dynamic_estimator", "magnitude_mw": 800.0,
+                               "buses": [3, 4, 24, 29]},
+                    "nodes": {"attacker": {"lambda_att": 0.2, "n_modes": 3}}}
+#: Rows of the paper's section 4.9 (trips, Fig. 24) keep the engagement threshold; every other
+#: study row runs with the defender always engaged, as the paper's sections 4.3-4.8 and 5 do.
+THRESHOLD = {"controller": {"always_engaged": False}}
 EVENTS = {"line": "trip_line 4 5 at 5.0", "gen": "trip_generator 39 at 5.0"}
 #: The defender's engagement threshold in every case-study row (paper section 4.9), Hz.
 ENGAGE_HZ = scn.default("controller.threshold_hz")
@@ -107,7 +117,7 @@ def case_list() -> list[Case]:
         ("mixed", 3): "max 0.01 (99.4 %), mean 0.008 Hz", ("mixed", 4): "< 0.01 Hz",
         ("mixed", 2, "noev"): "max 0.09 Hz (91.7 %)", ("mixed", 3, "noev"): "max 0.07 Hz (95.6 %)",
         ("nomit", 4): "61.25 Hz mean, 61.49 Hz peak", ("line",): "eliminated",
-        ("gen",): "> 1 Hz without, 0.1 Hz with mitigation",
+        ("gen",): "> 1 Hz without, 0.1 Hz with mitigation", ("est",): "(beyond the paper)",
     }
     rows: list[Case] = []
     for n in (1, 2, 3):
@@ -133,13 +143,18 @@ def case_list() -> list[Case]:
                          f"no EVs on the attacked buses",
                          _merge(_attack(n), _ctl("mixed"), _no_ev(ATTACKS[n]["buses"])),
                          f"cs2_a{n}", P.get(("mixed", n, "noev"), "")))
+    rows.append(Case("beyond_est_nomit", "beyond", "estimator attack, no mitigation",
+                     _merge(ESTIMATOR_ATTACK, _ctl(None)), paper=P[("est",)]))
+    rows.append(Case("beyond_est_mixed", "beyond", "estimator attack, robust mixed",
+                     _merge(ESTIMATOR_ATTACK, _ctl("mixed")), "beyond_est_nomit", P[("est",)]))
     for ev, text in EVENTS.items():
         what = "line 4-5 trip" if ev == "line" else "generator 39 trip"
         base = {"attack": {"type": "none"}, "nodes": {"grid_sim": {"events": [text]}}}
         rows.append(Case(f"ev_{ev}_nomit", "events", f"{what}, no mitigation",
                          _merge(base, _ctl(None))))
-        rows.append(Case(f"ev_{ev}_mixed", "events", f"{what}, robust mixed",
-                         _merge(base, _ctl("mixed")), f"ev_{ev}_nomit", P[(ev,)]))
+        rows.append(Case(f"ev_{ev}_mixed", "events", f"{what}, robust mixed, engaged above "
+                         f"{ENGAGE_HZ} Hz", _merge(base, _ctl("mixed"), THRESHOLD),
+                         f"ev_{ev}_nomit", P[(ev,)]))
     return rows
 
 
@@ -351,19 +366,26 @@ DIFFERENCES = [
     "inter-area mode (0.68 Hz) has a damping ratio of 0.185 with or without PSS (`evshield "
     "model`), so the unmitigated attacks reach tenths of a Hz, not the paper's 1-14 Hz, and "
     "removing the PSS changes little (CS1 vs CS2).",
-    "The dynamic attack (LMI feedback, targeted modes moved to Re(s) > 0.2 1/s, attack 4: 0.5) "
-    "starts from a 10 % kick and grows with e-folding time 1/lambda_att until the loads "
-    "saturate; in a 25 s window and with this damping its saturated oscillation is not larger "
-    "than the switching attack's, so the paper's 'dynamic is the most damaging' is not "
-    "reproduced.",
+    "The dynamic attacks 3 and 4 are the literature's frequency feedback (refs. [11] [12]): "
+    "w = sat(-K_att df), K_att the least-norm gain that moves the undefended grid's three "
+    "inter-area modes to Re(s) = +0.3 1/s (attack 4: +0.5, on buses 3, 4, 18, 39). Started by "
+    "a 10 % kick, the loads saturate within a few seconds; unmitigated, the oscillation then "
+    "stays at tenths of a Hz on this well-damped grid instead of the paper's 1.58 Hz.",
+    "The estimator attack (the previous attack 3, kept as a row beyond the paper) runs its "
+    "own observer of three grid modes closed with its gain; that observer has an eigenvalue at "
+    "+0.209 1/s, so it oscillates by itself whatever the grid does and no feedback defender "
+    "can make it die out: the defended grid is driven by a saturated 800 MW oscillation and "
+    "settles into a forced response of about budget x the defended loop's gain at its "
+    "frequency.",
     "The controllers are proportional state feedback through an observer with the control "
-    "effort in the performance output (r = 0.1 ||G_yw||_inf; the paper's problems are "
-    "unbounded without it). They leave a steady offset against a persistent static load and a "
-    "residual oscillation; smaller r mitigates more (linear model, static attack: 0.040 Hz at "
-    "r = 0.1, 0.023 Hz at 0.03) until the loop sampled at 10 ms becomes unstable (r = 0.01). "
-    "This bounds the reduction below the paper's 99 %.",
-    "The defender engages only above 0.03 Hz (the paper's section 4.9 threshold, used here in "
-    "every row), so the first part of each attack is not opposed.",
+    "effort in the performance output (the paper's problems are unbounded without it); the "
+    "effort weight is tuned (`evshield synthesize --tune`): the smallest weight whose loop "
+    "passes every check at 10 ms frames and up to 10 ms delay, fits the EV fleet and keeps "
+    "the paper's disk margin. They still leave a steady offset against a persistent static "
+    "load.",
+    "Rows of sections 4.3-4.8 and 5 run with the defender always engaged, as the paper's do; "
+    "the trips and the threshold row (section 4.9) engage above the 0.03 Hz threshold, and so "
+    "does the default scenario.",
     "Generator-39 trip: right after it, bus 39's 1,104 MW of constant-power load, fed by two "
     "lines only, has no network solution (at most 98 % of the lost 866 MW can be carried; "
     "voltage collapse at 0.73 pu). Case loads therefore become constant impedances below "
@@ -416,8 +438,12 @@ def plant_and_controller(values: dict) -> tuple[str, str]:
     if plant.get("type") == "andes" and plant.get("pss") is False:
         kind += ", no PSS"
     ctl = values.get("controller", {})
-    name = "none" if ctl.get("enabled") is False else Path(ctl.get("gain_file", "mixed_robust")).name
-    return kind, name
+    if ctl.get("enabled") is False:
+        return kind, "none"
+    name = Path(ctl.get("gain_file", "mixed_robust")).name
+    engaged = ("always engaged" if ctl.get("always_engaged") else
+               f"engaged above {ctl.get('threshold_hz', ENGAGE_HZ):g} Hz")
+    return kind, f"{name}, {engaged}"
 
 
 def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
@@ -447,6 +473,48 @@ def report_markdown(results: list[CaseResult], switching_hz: float, title: str,
     return "\n".join(lines) + "\n"
 
 
+@functools.lru_cache(maxsize=1)
+def estimator_bound(gain: str = "mixed_robust") -> dict:
+    """What no feedback defender can beat against the estimator attack (linear model).
+
+    Its own abscissa (``attacker_node.dynamic.estimator_attack_bound``) and the forced
+    response of the defended loop at that mode's frequency: ``||T_yw(e^{j w T})||_2`` of the
+    sampled loop (committed ``gain``) times the budget's 2-norm (200 MW on each of 4 buses).
+    """
+    from importlib import resources
+
+    from attacker_node.core import attacker_model
+    from attacker_node.dynamic import design_dynamic_attack, estimator_attack_bound
+    from offline_synthesis.gainfile import load_gain_file
+    from offline_synthesis.linear import LinearModel
+    from offline_synthesis.verify import discrete_loop_matrix, sampled_io
+
+    pkg = resources.files("offline_synthesis")
+    full = LinearModel.load(pkg / "case" / "ieee39_linear.npz")
+    g = load_gain_file(pkg / "gains" / gain)
+    buses = ESTIMATOR_ATTACK["attack"]["buses"]
+    own = attacker_model(full, buses)
+    att = design_dynamic_attack(own, **ESTIMATOR_ATTACK["nodes"]["attacker"])
+    m = att.modal
+    ev = np.linalg.eigvals(m.A + m.B @ att.K - att.L @ m.C)
+    top = ev[np.argmax(ev.real)]
+    red = LinearModel(A=g.Ar, B=g.Br, Bd=g.Bdr, C=g.Cr, D=np.zeros((g.Cr.shape[0], g.Br.shape[1])),
+                      Dd=np.zeros((g.Cr.shape[0], g.Bdr.shape[1])),
+                      state_names=tuple(f"z{i}" for i in range(g.Ar.shape[0])),
+                      input_names=full.input_names, disturbance_names=own.disturbance_names,
+                      output_names=full.output_names)
+    dt = float(g.frame_period_s)
+    F = discrete_loop_matrix(own, red, g.K, g.L, dt)
+    Bw, Cy = sampled_io(own, F.shape[0], dt)
+    z = np.exp(1j * abs(top.imag) * dt)
+    T = Cy @ np.linalg.solve(z * np.eye(F.shape[0]) - F, Bw)
+    gain_hz_per_mw = float(np.linalg.norm(T, 2))
+    budget = np.full(len(buses), ESTIMATOR_ATTACK["attack"]["magnitude_mw"] / len(buses))
+    return {"abscissa": float(estimator_attack_bound(att)), "freq_hz": abs(top.imag) / (2 * np.pi),
+            "gain_hz_per_mw": gain_hz_per_mw,
+            "amplitude_hz": gain_hz_per_mw * float(np.linalg.norm(budget))}
+
+
 def checks(results: list[CaseResult]) -> list[str]:
     """The issue's expectations, each stated with the numbers that decide it."""
     m = {r.case.key: r.metrics for r in results if r.metrics is not None}
@@ -466,18 +534,26 @@ def checks(results: list[CaseResult]) -> list[str]:
             red = m[k]["reduction_pct"]["max"]
             text = (f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
                     f"({'meets' if red >= 95 else 'below'} the 95 % goal)")
-            need = 0.05 * mx(f"cs2_a{n}") if f"cs2_a{n}" in m else None
-            if red < 95 and need is not None and need < ENGAGE_HZ:
-                text += (f"; 95 % would need max |Δf| <= {need:.4f} Hz, below the defender's "
-                         f"{ENGAGE_HZ} Hz engagement threshold, so no controller engaged at "
-                         "that threshold can reach it here")
             out.append(text + ".")
+    for n in (3, 4):
+        tail = m.get(f"cs4_mixed_a{n}", {}).get("tail", {}).get("max_abs_dev_hz")
+        if tail is not None:
+            out.append(f"Robust mixed, attack {n}: max |Δf| over the last 10 s {tail:.5f} Hz "
+                       f"({'dies out' if tail <= 0.005 else 'does not die out'}: goal <= 0.005 Hz).")
     for n in (2, 3):
         vals = {c: mx(f"cs{3 if c != 'mixed' else 4}_{c}_a{n}") for c in ("h2", "hinf", "mixed")}
         if all(v is not None for v in vals.values()):
             best = min(vals, key=vals.get)
             out.append(f"Attack {n}: best controller {best} "
                        f"({', '.join(f'{c} {v:.4f} Hz' for c, v in vals.items())}).")
+    if "beyond_est_mixed" in m:
+        b = estimator_bound()
+        shown = m["beyond_est_mixed"].get("tail", {}).get("max_abs_dev_hz")
+        out.append(f"Estimator attack (beyond the paper): its own observer loop has abscissa "
+                   f"{b['abscissa']:+.3f} 1/s at {b['freq_hz']:.3f} Hz, which no feedback defender "
+                   f"moves; the defended loop's gain there is {b['gain_hz_per_mw']:.2e} Hz/MW, so "
+                   f"a saturated 800 MW oscillation forces about {b['amplitude_hz']:.4f} Hz; the run "
+                   f"shows {shown if shown is None else format(shown, '.4f')} Hz over its last 10 s.")
     unstable = [r.case.key for r in results if r.case.baseline and r.metrics is not None
                 and r.metrics["overall"]["max_abs_dev_hz"] > 1.0]
     out.append("Mitigated rows with max |Δf| > 1 Hz: " + (", ".join(unstable) or "none") + ".")

@@ -112,7 +112,8 @@ def threshold_case(threshold_hz: float) -> Case:
     """Section 4.9 / Fig. 24: attack 3 with the threshold from the normal-fluctuation study."""
     return Case("threshold_a3", "threshold",
                 f"attack 3, robust mixed, engaged above {threshold_hz:.4f} Hz",
-                _merge(_attack(3), _ctl("mixed"), {"controller": {"threshold_hz": threshold_hz}}),
+                _merge(_attack(3), _ctl("mixed"), {"controller": {"threshold_hz": threshold_hz,
+                                                                  "always_engaged": False}}),
                 "cs2_a3", "rises to the 0.03 Hz threshold, then back to 0.01 Hz")
 
 

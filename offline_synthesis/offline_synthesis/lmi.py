@@ -37,6 +37,8 @@ DEFAULT_SOLVER_OPTIONS = {
     "CLARABEL": {},
     "AUTO": {},
 }
+#: SCS settings of a sampled-loop design (its PSD blocks are twice the size: 2n instead of n).
+SCS_SAMPLED_OPTIONS = {"time_limit_secs": 90.0}
 #: Settings of the single retry after an inaccurate SCS solve.
 SCS_RETRY_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 300000,
                      "time_limit_secs": 60.0}
@@ -112,6 +114,13 @@ class SynthesisOptions:
         returns 'optimal_inaccurate', solve once more (cold) with
         :data:`SCS_RETRY_OPTIONS` before raising.  With 'AUTO' this is the
         Clarabel fallback.  Default True.
+    frame_period_s : float or None
+        ``None`` (default): continuous-time design, ``u(t) = K x(t)``.  A
+        period ``T > 0``, seconds: design for the loop that runs, the plant
+        sampled with a zero-order hold at the PMU frame period and
+        ``u_k = K x_k`` held over each frame (discrete-time LMIs, see
+        :func:`synthesize` Notes).  ``lam`` then bounds the spectral radius
+        of ``Phi + Gamma K`` by ``exp(-lam T)``.
     """
 
     lam: float | None = 0.1
@@ -130,6 +139,7 @@ class SynthesisOptions:
     solver_options: Mapping = dataclasses.field(default_factory=dict)
     residual_tol: float = 1e-6
     retry: bool = True
+    frame_period_s: float | None = None
 
     def __post_init__(self):
         if self.lam is not None and not self.lam >= 0:
@@ -152,6 +162,9 @@ class SynthesisOptions:
                              f"got {self.solver!r}")
         if not (self.strict >= 0 and self.residual_tol > 0):
             raise ValueError("strict must be >= 0 and residual_tol > 0")
+        if self.frame_period_s is not None and not (0 < self.frame_period_s < 10):
+            raise ValueError(f"frame_period_s: expected None or a period in (0, 10) s, "
+                             f"got {self.frame_period_s}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +208,11 @@ class SynthesisResult:
     residuals : dict of str to float
         For each LMI, keyed by the paper's equation number, ``lambda_max(F) /
         ||F||_2`` of ``F <= 0`` recomputed in numpy (negative = holds).
+    frame_period_s : float or None
+        Sample period of a discrete-time design (None: continuous).  The
+        bounds are then those of the sampled loop: ``rho`` on its H-inf norm
+        (Hz per MW), ``gamma2`` on ``T`` times its squared H2 norm (the
+        continuous-time units, so both designs compare).
     """
 
     K: np.ndarray
@@ -217,6 +235,7 @@ class SynthesisResult:
     setup_time_s: float
     n_solves: int
     residuals: dict
+    frame_period_s: float | None = None
 
 
 @dataclasses.dataclass
@@ -233,6 +252,7 @@ class _Scaled:
     s: np.ndarray  # (m,) column norms of B
     beta_c: float
     beta_d: float
+    dt: float | None = None  # sample period of a discrete-time design (A, Bn, Bdn sampled)
 
 
 def _plant(model_or_ABBdC):
@@ -268,6 +288,29 @@ def h2_norm_squared(A, B, C) -> float:
     """Squared H2 norm of a stable, strictly proper ``ss(A, B, C, 0)``: ``trace(C P C^T)``."""
     P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.trace(C @ P @ C.T))
+
+
+def sampled_plant(A, B, Bd, dt_s: float):
+    """Zero-order hold of ``x' = A x + B u + Bd w`` at ``dt_s``: ``(Phi, Gamma, Gamma_d)``."""
+    from .linear import c2d_zoh
+    Phi, G = c2d_zoh(A, np.hstack([B, Bd]), dt_s)
+    return Phi, G[:, :B.shape[1]], G[:, B.shape[1]:]
+
+
+def hinf_norm_sampled(Phi, Gd, C, D, dt_s: float) -> float:
+    """H-infinity norm of a Schur ``ss(Phi, Gd, C, D, dt)`` (AB13DD), Hz per MW."""
+    import control
+    return float(control.linfnorm(control.ss(Phi, Gd, C, D, dt_s), tol=1e-9)[0])
+
+
+def h2_norm_squared_sampled(Phi, Gd, C, dt_s: float) -> float:
+    """``T`` times the squared H2 norm of ``ss(Phi, Gd, C, 0, T)``: the continuous-time units.
+
+    ``trace(C P C^T) / T`` with ``P = Phi P Phi^T + Gd Gd^T``; as ``T -> 0`` it tends to the
+    squared H2 norm of the continuous plant (``Gd ~ T Bd``).
+    """
+    P = scipy.linalg.solve_discrete_lyapunov(Phi, Gd @ Gd.T)
+    return float(np.trace(C @ P @ C.T)) / dt_s
 
 
 def _lmax_rel(F: np.ndarray) -> float:
@@ -319,6 +362,11 @@ def _build(sc: _Scaled, use_h2: bool, use_hinf: bool, robust: bool, hinf_effort:
     AX_BW = A @ X + Bn @ W
     xi = AX_BW + AX_BW.T  # (47), also Lambda_2 of (39)
     In = np.eye(n)
+    dt = sc.dt
+    if dt is not None:
+        return _build_discrete(sc, use_h2, use_hinf, robust, hinf_effort, objective, opts, eq,
+                               ol, (X, W, gamma2, rho, alpha), AX_BW, lmi, psd, robust_N,
+                               constraints, labels)
 
     # (17) / (42): X > 0 and X >= M I
     M_n = opts.M / sc.beta_d**2
@@ -379,6 +427,11 @@ def _build(sc: _Scaled, use_h2: bool, use_hinf: bool, robust: bool, hinf_effort:
             rows.append([E2W, np.zeros((m, q)), np.zeros((m, pz)), -alpha * np.eye(m)])
         lmi(cp.bmat(rows), eq["hinf"])  # (18) / (38) / (46)
 
+    return _finish(objective, opts, ol, (X, W, gamma2, rho, alpha), constraints, labels)
+
+
+def _finish(objective, opts, ol, variables, constraints, labels):
+    X, W, gamma2, rho, alpha = variables
     if objective == "h2":
         obj = gamma2  # (11)
     elif objective == "hinf":
@@ -389,13 +442,81 @@ def _build(sc: _Scaled, use_h2: bool, use_hinf: bool, robust: bool, hinf_effort:
     return problem, dict(X=X, W=W, gamma2=gamma2, rho=rho, alpha=alpha), labels
 
 
+def _build_discrete(sc: _Scaled, use_h2, use_hinf, robust, hinf_effort, objective, opts, eq, ol,
+                    variables, AX_BW, lmi, psd, robust_N, constraints, labels):
+    """The sampled-loop counterparts of (13)-(19) and (36)-(46), in delta form.
+
+    ``sc.A``, ``sc.Bn``, ``sc.Bdn`` are ``Phi``, ``Gamma S^-1``, ``Gamma_d / beta_d`` of the
+    zero-order hold at ``T = sc.dt``.  With ``A_T = (Phi - I) / T``, ``B_T = Gamma_n / T``,
+    ``Bd_T = Gamma_d / T`` and ``Y = A_T X + B_T W`` (so ``(Phi + Gamma K) X = X + T Y``) each
+    discrete-time inequality is divided by ``T``: it is then the continuous-time LMI of the
+    paper plus ``O(T)`` terms (Schur blocks in ``-X / T``), which keeps the problem as well
+    conditioned as the continuous one (the plain ``Phi X Phi^T - X`` forms differ by 1e-3 of
+    their terms at 10 ms frames and stall SCS).
+    """
+    X, W, gamma2, rho, alpha = variables
+    A, Bn, Bdn, Cn, Drn = sc.A, sc.Bn, sc.Bdn, sc.Cn, sc.Drn
+    n, m, q, p = A.shape[0], Bn.shape[1], Bdn.shape[1], Cn.shape[0]
+    T = sc.dt
+    In = np.eye(n)
+    A_T, B_T, Bd_T = (A - In) / T, Bn / T, Bdn / T
+    Y = A_T @ X + B_T @ W
+    H = B_T  # (25) on the sampled input matrix: Delta B_T = H F E2
+    N = robust_N() if robust else None  # (35): N >= alpha^-1 (E2 W)^T (E2 W)
+    unc = alpha * (H @ H.T) if robust else 0
+
+    # (17) / (42): X >= M I
+    lmi(opts.M / sc.beta_d**2 * In - X, eq["X"])
+
+    # (19) / (41) sampled: spectral radius of Phi + Gamma K <= r = exp(-lam T):
+    #   (X + T Y) X^-1 (.)^T < r^2 X  <=>  [[Y + Y^T + (1 - r^2) / T X, Y], [Y^T, -X / T]] < 0
+    if opts.lam is not None:
+        c = (1.0 - np.exp(-2.0 * opts.lam * T)) / T
+        lmi(cp.bmat([[Y + Y.T + c * X, Y], [Y.T, -X / T]]), eq["pole"])
+
+    if use_h2:
+        # (12)-(13) / (43)-(44) unchanged: X bounds the Gramian of Gamma_d / sqrt(T)
+        effort = np.diag(Drn) @ W
+        Z = cp.Variable((m, m), symmetric=True)
+        constraints.append(cp.trace(Cn @ X @ Cn.T) + cp.trace(Z) <= gamma2)
+        psd(cp.bmat([[Z, effort], [effort.T, X]]), eq["h2"])
+        # (14) / (36) / (45): (X + T Y) X^-1 (.)^T - X + Gamma_d Gamma_d^T / T < 0, over T:
+        #   [[Y + Y^T + Bd_T Bd_T^T, Y], [Y^T, -X / T]] < 0; robust: + alpha H H^T in (1,1)
+        #   and J N J^T with J = [I; I] (Delta enters Y in both blocks)
+        rows = [[Y + Y.T + Bd_T @ Bd_T.T + unc, Y], [Y.T, -X / T]]
+        if robust:
+            rows = [[rows[0][0] + N, rows[0][1] + N], [rows[1][0] + N, rows[1][1] + N]]
+        lmi(cp.bmat(rows), eq["h2rob"] if robust else eq["h2lyap"])
+
+    if use_hinf:
+        # (18) / (38) / (46): dual discrete bounded-real lemma with rho2 = rho^2,
+        #   [[Phi_c X Phi_c^T - X + Gd Gd^T, Phi_c X C^T], [., C X C^T - rho2 I]] < 0,
+        # with X -> T X (a valid choice of the Lyapunov variable) and divided by T:
+        #   [[Y + Y^T + Bd_T Bd_T^T, (X + T Y) C^T, Y], [., T C X C^T - rho2 I, 0],
+        #    [Y^T, 0, -X / T]] < 0;  robust: + alpha H H^T and J N J^T, J = [I; T C; I]
+        # the variable 'rho' is rho2 / rho2_open_loop (O(1): rho2 itself is ~1e-6 here)
+        TC = T * Cn
+        rho2 = rho * ol[1]
+        rows = [[Y + Y.T + Bd_T @ Bd_T.T + unc, (X + T * Y) @ Cn.T, Y],
+                [Cn @ (X + T * Y).T, TC @ X @ Cn.T - rho2 * np.eye(p), np.zeros((p, n))],
+                [Y.T, np.zeros((n, p)), -X / T]]
+        if robust:
+            J = [In, TC, In]
+            rows = [[rows[a][b] + J[a] @ N @ J[b].T for b in range(3)] for a in range(3)]
+        lmi(cp.bmat(rows), eq["hinf"])
+    return _finish(objective, opts, (ol[0], 1.0), variables, constraints, labels)
+
+
 def _solve(problem, labels, opts: SynthesisOptions, what: str):
     """Solve, check status and residuals, fall back / retry once.
 
     Returns (residuals, solver used, solve time summed, number of solves)."""
     solver = str(opts.solver).upper()
     first = "SCS" if solver == "AUTO" else solver
-    attempts = [(first, dict(DEFAULT_SOLVER_OPTIONS[first], **opts.solver_options))]
+    base = dict(DEFAULT_SOLVER_OPTIONS[first])
+    if first == "SCS" and opts.frame_period_s is not None:
+        base.update(SCS_SAMPLED_OPTIONS)
+    attempts = [(first, dict(base, **opts.solver_options))]
     if opts.retry and solver == "SCS":
         attempts.append(("SCS", dict(attempts[0][1], **SCS_RETRY_OPTIONS)))
     elif opts.retry and solver == "AUTO":
@@ -416,7 +537,11 @@ def _solve(problem, labels, opts: SynthesisOptions, what: str):
         if status in (cp.INFEASIBLE, cp.UNBOUNDED):
             raise SynthesisError(f"{what}: solver {name} returned status {status!r}: the LMIs "
                                  "have no solution for these options (try a smaller lam or eps)")
-        if status != cp.OPTIMAL:
+        # 'optimal_inaccurate' is accepted from the last attempt (or any attempt of a
+        # sampled-loop design) when every LMI holds in numpy: the point is then feasible, so
+        # its gamma2 / rho are valid bounds (verify_gain checks them), only perhaps not minimal
+        last = k == len(attempts) - 1 or opts.frame_period_s is not None
+        if status != cp.OPTIMAL and not (status == cp.OPTIMAL_INACCURATE and last):
             failures.append(f"solver {name} returned status {status!r}")
             continue
         residuals = {label: _lmax_rel(np.asarray(expr.value)) for label, expr in labels}
@@ -508,16 +633,32 @@ def synthesize(model_or_ABBdC, controller: str = "mixed", robust: bool = False,
     else:
         r = float(opts.r_weight)
 
-    # normalization (exact change of variables)
-    s = np.linalg.norm(B, axis=0) if opts.normalize_inputs else np.ones(m)
+    dt = opts.frame_period_s
+    if dt is not None and use_hinf and (hinf_effort or np.any(D) or np.any(Dd)):
+        raise ValueError("sampled-loop (frame_period_s) H-inf design supports the H-inf channel "
+                         "w -> y with D = Dd = 0 only ('mixed' or 'h2'); design 'hinf' in "
+                         "continuous time")
+    if dt is not None:
+        # the loop that runs: ZOH plant at the frame period, bounds in its norms
+        A, B, Bd = sampled_plant(A, B, Bd, dt)
+        stable_ol = bool(np.max(np.abs(np.linalg.eigvals(A))) < 1)
+        rho_ol = hinf_norm_sampled(A, Bd, C, Dd, dt) if stable_ol else np.inf
+        gamma2_ol = (h2_norm_squared_sampled(A, Bd, C, dt)
+                     if (stable_ol and not np.any(Dd)) else np.inf)
+
+    # normalization (exact change of variables); sampled: of the delta-form Gamma / T, Gamma_d / T
+    per = 1.0 if dt is None else dt
+    s = np.linalg.norm(B / per, axis=0) if opts.normalize_inputs else np.ones(m)
     s = np.where(s > 0, s, 1.0)
-    beta_d = float(np.linalg.norm(Bd, 2)) or 1.0
+    beta_d = float(np.linalg.norm(Bd / per, 2)) or 1.0
     beta_c = float(np.linalg.norm(C, 2)) or 1.0
     sc = _Scaled(A=A, Bn=B / s, Bdn=Bd / beta_d, Cn=C / beta_c, Dn=D / s / beta_c,
                  Ddn=Dd / (beta_c * beta_d), Drn=(r / beta_c) / s, s=s,
-                 beta_c=beta_c, beta_d=beta_d)
+                 beta_c=beta_c, beta_d=beta_d, dt=dt)
     scale = beta_c * beta_d
     ol = (gamma2_ol / scale**2, rho_ol / scale) if stable_ol else (1.0, 1.0)
+    if dt is not None:
+        ol = (ol[0], ol[1]**2)  # the sampled H-inf LMI bounds rho^2, normalized by this
 
     mixed = controller == "mixed"
     eq = {"X": "(42)" if mixed else "(17)", "pole": "(41)" if mixed else "(19)",
@@ -545,7 +686,8 @@ def synthesize(model_or_ABBdC, controller: str = "mixed", robust: bool = False,
     return SynthesisResult(
         K=K, controller=controller, robust=robust,
         gamma2=float(v["gamma2"].value) * scale**2 if has_h2 else None,
-        rho=float(v["rho"].value) * scale if use_hinf else None,
+        rho=(float(v["rho"].value) if dt is None else float(np.sqrt(v["rho"].value * ol[1])))
+        * scale if use_hinf else None,
         alpha=float(v["alpha"].value) * beta_d**2 if robust else None,
         lam=opts.lam, eps=float(opts.eps) if robust else 0.0, M=float(opts.M),
         r_weight=float(r), hinf_effort=hinf_effort if use_hinf else False,
@@ -553,4 +695,5 @@ def synthesize(model_or_ABBdC, controller: str = "mixed", robust: bool = False,
         gamma2_open_loop=float(gamma2_ol), rho_open_loop=float(rho_ol),
         solver=used, status=str(problem.status),
         solve_time_s=solve_time, setup_time_s=time.perf_counter() - t0 - solve_time,
-        n_solves=n_solves, residuals=residuals)
+        n_solves=n_solves, residuals=residuals,
+        frame_period_s=None if dt is None else float(dt))

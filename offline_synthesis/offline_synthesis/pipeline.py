@@ -7,6 +7,7 @@ from typing import Callable
 
 import numpy as np
 
+from .attack_margin import attack_gain_margins
 from .errors import SynthesisError
 from .gainfile import GainFile
 from .linear import LinearModel
@@ -14,7 +15,7 @@ from .lmi import SynthesisOptions, synthesize
 from .margins import disk_margins
 from .observer import discrete_observer, lqr_observer
 from .reduction import balanced_truncation, energy_share, step_response_error
-from .verify import verify_gain
+from .verify import delay_margin, verify_gain
 
 #: Default PMU frequency-measurement noise (rms), Hz, for the observer weight R.
 PMU_NOISE_HZ = 1e-3
@@ -24,6 +25,7 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                       order: int = 30, frame_period_s: float = 0.01, case_hash: str = "",
                       options: SynthesisOptions | None = None, observer_Q=None, observer_R=None,
                       margins: bool | None = None, n_draws: int = 200, seed: int = 0,
+                      attack_directions=None,
                       progress: Callable[[str], None] | None = None) -> GainFile:
     """Design, verify and package one controller.
 
@@ -51,6 +53,10 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         Compute disk margins (default: for robust designs only).
     n_draws, seed : int, optional
         Monte-Carlo draws per level and seed for the verification.
+    attack_directions : mapping of str to (q, p) arrays, optional
+        Frequency-feedback attack gains (MW/Hz) on ``full_model.Bd`` along which the
+        attack-gain margin is computed, besides the worst direction found
+        (:func:`attack_margin.attack_gain_margins`); stored in ``extra``.
     progress : callable(str), optional
         Receives one line per stage.
 
@@ -106,6 +112,15 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
     say(f"verify: passed (abscissa {ver.spectral_abscissa:.3f}, full loop "
         f"{ver.full_loop_abscissa:.3f} 1/s, sampled radius {ver.discrete_loop_radius:.5f})")
 
+    t = time.perf_counter()
+    say("margins: delay margin and attack-gain margins of the sampled loop")
+    dmargin = delay_margin(full_model, model, res.K, L, frame_period_s)
+    agm = attack_gain_margins(full_model, model, res.K, L, frame_period_s, attack_directions)
+    timings["attack_margin_s"] = time.perf_counter() - t
+    say("margins: delay " + (f"{1e3 * dmargin:.0f} ms" if np.isfinite(dmargin) else "> 100 ms")
+        + "; attack gain " + ", ".join(f"{m.direction} {m.ratio:.1f}x ({m.defended_mw_per_hz:.0f}"
+                                       f" vs {m.undefended_mw_per_hz:.0f} MW/Hz)" for m in agm))
+
     table = None
     if margins if margins is not None else robust:
         t = time.perf_counter()
@@ -129,6 +144,11 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                "reduction_error_bound": red.error_bound, "residuals": res.residuals,
                "gamma2_open_loop": res.gamma2_open_loop, "rho_open_loop": res.rho_open_loop,
                "hinf_effort": res.hinf_effort, "n_solves": res.n_solves,
+               "r_rel": None if opts.r_weight is not None else float(opts.r_rel),
+               "design": "continuous" if res.frame_period_s is None else
+               f"sampled at {res.frame_period_s:g} s",
+               "delay_margin_s": float(dmargin) if np.isfinite(dmargin) else str(dmargin),
+               "attack_gain_margin": [m.to_dict() for m in agm],
                "observer": "lqr_observer Q=I R=(1 mHz)^2 I" if observer_Q is None and
                observer_R is None else "lqr_observer custom Q/R",
                "observer_abscissa": float(np.max(np.linalg.eigvals(model.A - L @ model.C).real))})

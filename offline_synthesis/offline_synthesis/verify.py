@@ -57,6 +57,17 @@ class VerificationResult:
     passed : bool
     failures : tuple of str
         One line per failed check.
+    design_frame_period_s : float or None
+        Sample period of a sampled-loop design (:class:`lmi.SynthesisOptions`
+        ``frame_period_s``): the design-model checks (poles, norms, Monte Carlo)
+        are then made on the ZOH-sampled design model (``spectral_abscissa`` is
+        ``log(spectral radius) / T``).  None: continuous design.
+    delays_s, delay_radii : tuple of float
+        Command-to-EV delays checked on the sampled full loop
+        (:func:`discrete_loop_matrix`) and its spectral radius at each (< 1 required).
+    sampled_hinf_open_loop, sampled_hinf_closed_loop : float or None
+        ``||w -> y||_inf`` of the full model sampled at ``frame_period_s`` (w held over
+        each frame), without and with the observer-based controller as it runs, Hz per MW.
     """
 
     controller: str
@@ -87,6 +98,11 @@ class VerificationResult:
     full_ok: bool
     passed: bool
     failures: tuple
+    design_frame_period_s: float | None = None
+    delays_s: tuple = ()
+    delay_radii: tuple = ()
+    sampled_hinf_open_loop: float | None = None
+    sampled_hinf_closed_loop: float | None = None
 
     def to_dict(self) -> dict:
         """Plain JSON-serializable dict (inf/nan become strings)."""
@@ -123,14 +139,31 @@ def closed_loop_hinf(A, B, Bd, Cz, Dz, Dzw, K) -> float:
     return float(control.linfnorm(control.ss(Acl, Bd, Cz + Dz @ K, Dzw), tol=1e-9)[0])
 
 
-def perturbed_abscissae(A, B, K, level: float, n_draws: int, rng: np.random.Generator):
-    """Spectral abscissae of ``A + B diag(1 + delta) K`` for ``n_draws`` uniform draws."""
+def perturbed_abscissae(A, B, K, level: float, n_draws: int, rng: np.random.Generator,
+                        abscissa=spectral_abscissa):
+    """``abscissa(A + B diag(1 + delta) K)`` for ``n_draws`` uniform draws (default: spectral
+    abscissa, 1/s)."""
     m = B.shape[1]
     out = np.empty(n_draws)
     for i in range(n_draws):
         delta = rng.uniform(-level, level, size=m)
-        out[i] = spectral_abscissa(A + (B * (1 + delta)) @ K)
+        out[i] = abscissa(A + (B * (1 + delta)) @ K)
     return out
+
+
+def _sampled_h2(Phi, Gam, Gd, Cz, Dz, K, dt_s: float) -> float:
+    """``sqrt(T)`` times the H2 norm of the sampled loop (continuous-time units); inf if unstable."""
+    Acl = Phi + Gam @ K
+    if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1:
+        return math.inf
+    return float(control.norm(control.ss(Acl, Gd, Cz + Dz @ K, 0, dt_s), p=2)) * math.sqrt(dt_s)
+
+
+def _sampled_hinf(Acl, Gd, Cz, Dzw, dt_s: float) -> float:
+    """H-inf norm of ``ss(Acl, Gd, Cz, Dzw, dt_s)`` (AB13DD); inf if not Schur."""
+    if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1:
+        return math.inf
+    return float(control.linfnorm(control.ss(Acl, Gd, Cz, Dzw, dt_s), tol=1e-7)[0])
 
 
 def observer_loop_matrix(full: LinearModel, reduced: LinearModel, K, L) -> np.ndarray:
@@ -144,18 +177,122 @@ def observer_loop_matrix(full: LinearModel, reduced: LinearModel, K, L) -> np.nd
     return np.block([[A, B @ K], [L @ C, Ar + Br @ K - L @ Cr]])
 
 
-def discrete_loop_matrix(full: LinearModel, reduced: LinearModel, K, L, dt_s: float):
-    """Sampled-data version: ZOH plant, observer on frames, no computation delay."""
-    Phi, Gam = c2d_zoh(full.A, full.B, dt_s)
+def _delayed_zoh(A, B, dt_s: float, delay_s: float):
+    """ZOH input matrices of a frame whose input changes ``delay_s`` after its start.
+
+    Returns ``(d, Gam_old, Gam_new)``: over ``[t_k, t_k+1)`` the plant sees ``u[k-d-1]``
+    until ``t_k + tau`` and ``u[k-d]`` after, with ``delay_s = d dt_s + tau``, ``0 <= tau <
+    dt_s``; ``x[k+1] = Phi x[k] + Gam_old u[k-d-1] + Gam_new u[k-d]``.
+    """
+    d = int(np.floor(delay_s / dt_s + 1e-9))
+    tau = delay_s - d * dt_s
+    tau = 0.0 if tau < 1e-12 else tau
+    _, G_new = c2d_zoh(A, B, dt_s - tau)
+    if tau == 0.0:
+        return d, np.zeros_like(G_new), G_new
+    Phi_rest, _ = c2d_zoh(A, B, dt_s - tau)
+    _, G_tau = c2d_zoh(A, B, tau)
+    return d, Phi_rest @ G_tau, G_new
+
+
+def discrete_loop_matrix(full: LinearModel, reduced: LinearModel, K, L, dt_s: float,
+                         delay_s: float = 0.0):
+    """State matrix of the loop as it runs, one PMU frame per step.
+
+    The plant (full model) is sampled exactly (ZOH); the observer runs on frames in its
+    current-estimate form, as ``observer_node`` does (``x_hat[k|k] = x_p + M (y_k - Cr x_p)``,
+    ``M = Ad^-1 Ld``, ``x_p[k+1] = Ad x_hat[k|k] + Bd u_k``), the defender commands
+    ``u_k = K x_hat[k|k]``, and the EVs apply it ``delay_s`` after the frame (the observer
+    is not told).  State ``[x (n); x_p (r); u[k-1] ... u[k-d-1] (m each)]`` with ``d`` whole
+    frames of delay (none when ``delay_s = 0``).
+
+    Parameters
+    ----------
+    full, reduced : LinearModel
+    K : (m, r) array_like           gain on the reduced state, MW per state unit
+    L : (r, p) array_like           continuous observer gain
+    dt_s : float                    frame period, s
+    delay_s : float, optional       command-to-EV delay, s (>= 0)
+
+    Returns
+    -------
+    (N, N) ndarray, N = n + r + m * (d + 1) if delay_s > 0 else n + r
+    """
+    if not delay_s >= 0:
+        raise ValueError(f"delay_s must be >= 0, got {delay_s}")
+    K = np.asarray(K, dtype=float)
+    Phi, _ = c2d_zoh(full.A, full.B, dt_s)
     obs = discrete_observer(reduced.A, reduced.B, reduced.C, L, dt_s)
-    return np.block([[Phi, Gam @ K],
-                     [obs.Ld @ full.C, obs.Ad + obs.Bd @ K - obs.Ld @ reduced.C]])
+    n, r, m = full.n_states, reduced.n_states, full.n_inputs
+    M = np.linalg.solve(obs.Ad, obs.Ld)
+    Ir = np.eye(r)
+    # x_hat[k|k] = Hx x + Hp x_p
+    Hx, Hp = M @ full.C, Ir - M @ reduced.C
+    obs_row = [obs.Ad @ Hx + obs.Bd @ K @ Hx, obs.Ad @ Hp + obs.Bd @ K @ Hp]
+    if delay_s == 0:
+        _, Gam = c2d_zoh(full.A, full.B, dt_s)
+        return np.block([[Phi + Gam @ K @ Hx, Gam @ K @ Hp], obs_row])
+    d, G_old, G_new = _delayed_zoh(full.A, full.B, dt_s, delay_s)
+    nu = m * (d + 1)  # u[k-1] ... u[k-d-1]
+    N = n + r + nu
+    F = np.zeros((N, N))
+    F[:n, :n] = Phi
+    u_now = np.hstack([K @ Hx, K @ Hp])  # u_k as a function of (x, x_p)
+    # the plant: G_old u[k-d-1] + G_new u[k-d]
+    old = n + r + m * d  # u[k-d-1] in the register
+    F[:n, old:old + m] += G_old
+    if d == 0:
+        F[:n, :n + r] += G_new @ u_now
+    else:
+        new = n + r + m * (d - 1)  # u[k-d]
+        F[:n, new:new + m] += G_new
+    F[n:n + r, :n + r] = np.hstack(obs_row)
+    # register: u[k] -> slot 0, slot j -> slot j+1
+    F[n + r:n + r + m, :n + r] = u_now
+    for j in range(d):
+        a = n + r + m * j
+        F[a + m:a + 2 * m, a:a + m] = np.eye(m)
+    return F
+
+
+def sampled_io(full: LinearModel, n_total: int, dt_s: float):
+    """Attack input and frequency output of a :func:`discrete_loop_matrix` state.
+
+    Returns ``(Gd, Cy)``: ``(N, q)`` ZOH attack matrix (w held over the frame, MW) and
+    ``(p, N)`` output (Hz).
+    """
+    _, Gd = c2d_zoh(full.A, full.Bd, dt_s)
+    n = full.n_states
+    Bw = np.zeros((n_total, full.Bd.shape[1]))
+    Bw[:n] = Gd
+    Cy = np.zeros((full.n_outputs, n_total))
+    Cy[:, :n] = full.C
+    return Bw, Cy
+
+
+def delay_margin(full: LinearModel, reduced: LinearModel, K, L, dt_s: float,
+                 max_delay_s: float = 0.1, step_s: float = 0.001) -> float:
+    """Largest command-to-EV delay up to which the sampled loop stays stable, s.
+
+    Scans ``0, step_s, 2 step_s, ...`` (``step_s`` to 20 ms, then 5 ms steps) up to
+    ``max_delay_s``; returns the last stable delay (``inf`` if all are stable, ``nan`` if
+    the loop is unstable without delay).
+    """
+    grid = np.concatenate([np.arange(0.0, 0.02 + 1e-12, step_s),
+                           np.arange(0.025, max_delay_s + 1e-12, 0.005)])
+    last = math.nan
+    for tau in grid:
+        F = discrete_loop_matrix(full, reduced, K, L, dt_s, float(tau))
+        if not np.max(np.abs(np.linalg.eigvals(F))) < 1:
+            return last
+        last = float(tau)
+    return math.inf
 
 
 def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None = None,
                 L=None, frame_period_s: float | None = None, n_draws: int = 200,
                 levels=(0.05, 0.2), seed: int = 0, rtol: float = 1e-3, pole_tol: float = 1e-4,
-                full_norms: bool = True) -> VerificationResult:
+                full_norms: bool = True, delays_s=(0.005, 0.01)) -> VerificationResult:
     """Check a gain against the bounds its synthesis claimed.
 
     Parameters
@@ -188,6 +325,9 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
         Absolute slack on ``spectral_abscissa <= -lam``, 1/s, default 1e-4.
     full_norms : bool, optional
         Compute the full-model H-inf norms (a few seconds at n = 250).
+    delays_s : sequence of float, optional
+        With ``frame_period_s``: command-to-EV delays at which the sampled full loop must
+        also be stable, s (default 5 and 10 ms).
 
     Returns
     -------
@@ -205,8 +345,18 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
     p, q = C.shape[0], Bd.shape[1]
     r = float(bounds.r_weight)
     lam = bounds.lam
+    T = getattr(bounds, "frame_period_s", None)  # sampled-loop design: checks on the ZOH model
+    if T is not None:
+        from .lmi import sampled_plant
+        A_c, B_c = A, B
+        A, B, Bd = sampled_plant(A, B, Bd, T)
 
-    absc = spectral_abscissa(A + B @ K)
+    def abscissa(M):  # continuous: max Re eig; sampled: log(spectral radius) / T, 1/s
+        if T is None:
+            return spectral_abscissa(M)
+        return float(np.log(max(np.max(np.abs(np.linalg.eigvals(M))), 1e-300)) / T)
+
+    absc = abscissa(A + B @ K)
     pole_ok = absc < 0 and (lam is None or absc <= -lam + pole_tol)
     if not pole_ok:
         want = "< 0" if lam is None else f"<= -{lam:g}"
@@ -217,7 +367,8 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
     h2 = None
     h2_ok = True
     if bounds.gamma2 is not None:
-        h2 = closed_loop_h2(A, B, Bd, Cz2, Dz2, K)
+        h2 = (closed_loop_h2(A, B, Bd, Cz2, Dz2, K) if T is None
+              else _sampled_h2(A, B, Bd, Cz2, Dz2, K, T))
         h2_ok = h2**2 <= bounds.gamma2 * (1 + rtol)
         if not h2_ok:
             failures.append(f"H2 norm^2 {h2**2:.6g} exceeds the LMI bound gamma2 {bounds.gamma2:.6g}")
@@ -228,20 +379,22 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
             Czi, Dzi, Dwi = Cz2, Dz2, np.vstack([Dd, np.zeros((m, q))])
         else:
             Czi, Dzi, Dwi = C, D, Dd
-        hinf = closed_loop_hinf(A, B, Bd, Czi, Dzi, Dwi, K)
+        hinf = (closed_loop_hinf(A, B, Bd, Czi, Dzi, Dwi, K) if T is None
+                else _sampled_hinf(A + B @ K, Bd, Czi + Dzi @ K, Dwi, T))
         hinf_ok = hinf <= bounds.rho * (1 + rtol)
         if not hinf_ok:
             failures.append(f"H-inf norm {hinf:.6g} exceeds the LMI bound rho {bounds.rho:.6g}")
     ol = math.inf
-    if spectral_abscissa(A) < 0:
-        ol = float(control.linfnorm(control.ss(A, Bd, C, Dd), tol=1e-9)[0])
+    if abscissa(A) < 0:
+        ol = (float(control.linfnorm(control.ss(A, Bd, C, Dd), tol=1e-9)[0]) if T is None
+              else _sampled_hinf(A, Bd, C, Dd, T))
 
     rng = np.random.default_rng(seed)
     fractions, worst = [], []
     design_eps = float(bounds.eps) if bounds.robust else 0.0
     mc_ok = True
     for level in levels:
-        a = perturbed_abscissae(A, B, K, level, n_draws, rng)
+        a = perturbed_abscissae(A, B, K, level, n_draws, rng, abscissa)
         frac = float(np.mean(a < 0))
         fractions.append(frac)
         worst.append(float(a.max()))
@@ -250,7 +403,8 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
             failures.append(f"robust gain unstable in {100 * (1 - frac):.1f} % of draws at "
                             f"+-{100 * level:g} % input gain (designed for +-{100 * design_eps:g} %)")
 
-    full_abscissa = radius = f_open = f_closed = None
+    full_abscissa = radius = f_open = f_closed = s_open = s_closed = None
+    delays, delay_radii = [], []
     full_ok = True
     if full_model is not None or L is not None:
         if full_model is None or L is None:
@@ -261,17 +415,26 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
         L = as_matrix("L", L, (n, p))
         Abig = observer_loop_matrix(full_model, model, K, L)
         full_abscissa = spectral_abscissa(Abig)
-        if not full_abscissa < 0:
+        if not full_abscissa < 0 and T is None:  # a sampled-loop design is judged sampled
             full_ok = False
             failures.append(f"observer-based loop on the full model is unstable (spectral "
                             f"abscissa {full_abscissa:.5g} 1/s)")
         if frame_period_s is not None:
-            radius = float(np.max(np.abs(np.linalg.eigvals(
-                discrete_loop_matrix(full_model, model, K, L, frame_period_s)))))
+            F = discrete_loop_matrix(full_model, model, K, L, frame_period_s)
+            radius = float(np.max(np.abs(np.linalg.eigvals(F))))
             if not radius < 1:
                 full_ok = False
                 failures.append(f"sampled loop at {frame_period_s} s frames is unstable "
                                 f"(spectral radius {radius:.6f})")
+            for tau in delays_s:
+                rad = float(np.max(np.abs(np.linalg.eigvals(
+                    discrete_loop_matrix(full_model, model, K, L, frame_period_s, tau)))))
+                delays.append(float(tau))
+                delay_radii.append(rad)
+                if not rad < 1:
+                    full_ok = False
+                    failures.append(f"sampled loop with {1e3 * tau:g} ms command delay is "
+                                    f"unstable (spectral radius {rad:.6f})")
         if full_norms:
             if spectral_abscissa(full_model.A) < 0:
                 f_open = float(control.linfnorm(control.ss(
@@ -281,6 +444,11 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
                 Cy = np.hstack([full_model.C, np.zeros((p, n))])
                 f_closed = float(control.linfnorm(control.ss(Abig, Bw, Cy, full_model.Dd),
                                                   tol=1e-7)[0])
+            if frame_period_s is not None:
+                Phi_f, Gd_f = c2d_zoh(full_model.A, full_model.Bd, frame_period_s)
+                s_open = _sampled_hinf(Phi_f, Gd_f, full_model.C, full_model.Dd, frame_period_s)
+                Bw, Cy = sampled_io(full_model, F.shape[0], frame_period_s)
+                s_closed = _sampled_hinf(F, Bw, Cy, full_model.Dd, frame_period_s)
 
     passed = pole_ok and h2_ok and hinf_ok and mc_ok and full_ok
     return VerificationResult(
@@ -294,4 +462,7 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
         full_loop_abscissa=full_abscissa, discrete_loop_radius=radius,
         frame_period_s=None if frame_period_s is None else float(frame_period_s),
         full_hinf_open_loop=f_open, full_hinf_closed_loop=f_closed, full_ok=bool(full_ok),
-        passed=bool(passed), failures=tuple(failures))
+        passed=bool(passed), failures=tuple(failures),
+        design_frame_period_s=None if T is None else float(T), delays_s=tuple(delays),
+        delay_radii=tuple(delay_radii), sampled_hinf_open_loop=s_open,
+        sampled_hinf_closed_loop=s_closed)
