@@ -45,6 +45,13 @@ def test_quick_case_study_report(tmp_path, domain_id):
         assert mitigated["reduction_pct"]["max"] > 50.0
         assert mitigated["ev"]["peak_mw"] > 0 and baseline["ev"]["peak_mw"] == 0
     assert "Robust mixed, attack 1" in report
+    # sections 4.3-4.5 as the paper ran them: the defender always engaged
+    import yaml
+    dfd = yaml.safe_load((out / "cs4_mixed_a3" / "params" / "defender.yaml").read_text())
+    assert dfd["/**"]["ros__parameters"]["always_engaged"] is True
+    # the frequency-feedback dynamic attack dies out under mitigation, grows without it
+    assert m["cs4_mixed_a3"]["tail"]["max_abs_dev_hz"] <= 0.005
+    assert m["cs2_a3"]["tail"]["max_abs_dev_hz"] > 10 * m["cs4_mixed_a3"]["tail"]["max_abs_dev_hz"]
 
 
 def test_quick_delay_study_report(tmp_path, domain_id):

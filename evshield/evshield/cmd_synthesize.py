@@ -14,28 +14,15 @@ CONTROLLERS = ("h2", "hinf", "mixed")
 ATTACK_LAMBDA = {3: 0.3, 4: 0.5}
 
 
-def _positive(name):
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise ValueError(f"{name} must be a number, got {text!r}") from None
-        if not (v > 0 and math.isfinite(v)):
-            raise ValueError(f"{name} must be positive, got {text}")
-        return v
-    return parse
-
-
-def _nonneg(name):
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise ValueError(f"{name} must be a number, got {text!r}") from None
-        if not (v >= 0 and math.isfinite(v)):
-            raise ValueError(f"{name} must be >= 0, got {text}")
-        return v
-    return parse
+def _number(name: str, text, positive: bool) -> float:
+    """``text`` as a finite number, > 0 (``positive``) or >= 0; ValueError (one line) if not."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{name} must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+        raise ValueError(f"{name} must be {'positive' if positive else '>= 0'}, got {v:g}")
+    return v
 
 
 def add_parser(sub) -> None:
@@ -50,15 +37,17 @@ def add_parser(sub) -> None:
                    help="robust to EV-feedback uncertainty dB = H F E2 (equations 36, 38, 45-46)")
     p.add_argument("--order", type=int, default=30, help="reduced model order (Hankel truncation)")
     p.add_argument("--frame-period-s", type=float, default=0.01, help="PMU frame period, s")
-    p.add_argument("--r-rel", type=_positive("--r-rel"), default=0.1,
+    p.add_argument("--r-rel", type=float, default=0.1,
                    help="effort weight r = R_REL * ||G_yw||_inf (Hz per MW; default 0.1)")
-    p.add_argument("--lam", type=_nonneg("--lam"), default=0.1,
+    p.add_argument("--lam", type=float, default=0.1,
                    help="pole bound: closed-loop Re(s) <= -LAM, 1/s (eq. 19; default 0.1)")
-    p.add_argument("--eps", type=_nonneg("--eps"), default=0.2,
+    p.add_argument("--eps", type=float, default=0.2,
                    help="per-channel EV-feedback uncertainty of robust designs (default 0.2)")
-    p.add_argument("--sampled", action="store_true",
-                   help="design for the sampled loop: discrete-time LMIs at the frame period "
-                        "(delta form; SCS / Clarabel take minutes)")
+    p.add_argument("--design", choices=("continuous", "sampled", "both"), default="continuous",
+                   help="continuous-time LMIs (default), or the sampled loop: discrete-time LMIs "
+                        "at the frame period (delta form, Clarabel, 4-5 min per design; h2 and "
+                        "mixed only, with --all-robust hinf stays continuous); both: with --tune, "
+                        "every weight with each design")
     p.add_argument("--tune", action="store_true",
                    help="sweep the effort weight (--weights), keep the most attenuating gain "
                         "that passes; print the trade-off table")
@@ -88,7 +77,7 @@ def paper_attacks(full, frame_period_s: float):
     share = np.full(len(buses), 800.0 / len(buses))
     # the switching attack's frequency: the undefended grid's resonance in the EM band (what
     # the attacker's chirp reconnaissance finds)
-    f_grid = np.linspace(EM_BAND_HZ[0], EM_BAND_HZ[1], 721)
+    f_grid = np.linspace(max(EM_BAND_HZ[0], 0.2), EM_BAND_HZ[1], 721)
     mag = [np.linalg.norm(full.C @ np.linalg.solve(2j * np.pi * f * np.eye(full.n_states) - full.A,
                                                    full.Bd).sum(axis=1)) for f in f_grid]
     f_sw = float(f_grid[int(np.argmax(mag))])
@@ -136,20 +125,25 @@ def main(args) -> int:
         raise ValueError(f"--order must be positive, got {args.order}")
     if not (0 < args.frame_period_s < 1):
         raise ValueError(f"--frame-period-s must be in (0, 1) s, got {args.frame_period_s}")
-    if not args.eps < 1:
+    _number("--r-rel", args.r_rel, positive=True)
+    _number("--lam", args.lam, positive=False)
+    if not 0 <= _number("--eps", args.eps, positive=False) < 1:
         raise ValueError(f"--eps must be below 1, got {args.eps}")
     weights = DEFAULT_WEIGHTS
     if args.weights is not None:
         if not args.tune:
             raise ValueError("--weights needs --tune")
-        weights = [_positive("--weights")(w) for w in args.weights.split(",") if w.strip()]
+        weights = [_number("--weights", w, positive=True) for w in args.weights.split(",")
+                   if w.strip()]
         if not weights:
             raise ValueError("--weights: no values given")
     jobs = ([(c, True, Path(args.out) / f"{c}_robust") for c in CONTROLLERS]
             if args.all_robust else [(args.controller, args.robust, Path(args.out))])
-    if args.sampled and any(c == "hinf" for c, _, _ in jobs):
-        raise ValueError("--sampled designs 'h2' and 'mixed' only (the H-inf effort channel "
+    if args.design != "continuous" and args.controller == "hinf":
+        raise ValueError("--design sampled/both: 'h2' and 'mixed' only (the H-inf effort channel "
                          "has no sampled-loop LMI here); design hinf in continuous time")
+    if args.design == "both" and not args.tune:
+        raise ValueError("--design both needs --tune")
     progress("loading the ANDES case and linearizing")
     grid, model = linearized(args.case)
     attacks, directions = paper_attacks(model, args.frame_period_s)
@@ -157,27 +151,33 @@ def main(args) -> int:
     for controller, robust, stem in jobs:
         label = f"{controller}{' robust' if robust else ''}"
 
-        def design(r_rel, controller=controller, robust=robust, label=label):
-            opts = SynthesisOptions(r_rel=r_rel, lam=args.lam, eps=args.eps,
-                                    frame_period_s=args.frame_period_s if args.sampled else None)
-            progress(f"{label}: synthesis of the order-{args.order} controller, r_rel {r_rel:g}")
-            return design_controller(model, controller, robust, order=args.order,
-                                     frame_period_s=args.frame_period_s,
-                                     case_hash=grid.case_hash, options=opts,
-                                     attack_directions=directions,
-                                     progress=lambda msg: progress(f"{label}: {msg}"))
+        kinds = (["continuous"] if controller == "hinf" or args.design == "continuous" else
+                 ["sampled"] if args.design == "sampled" else ["continuous", "sampled"])
+
+        def make(kind, controller=controller, robust=robust, label=label):
+            def design(r_rel):
+                opts = SynthesisOptions(r_rel=r_rel, lam=args.lam, eps=args.eps,
+                                        frame_period_s=args.frame_period_s
+                                        if kind == "sampled" else None)
+                progress(f"{label}: {kind} synthesis of the order-{args.order} controller, "
+                         f"r_rel {r_rel:g}")
+                return design_controller(model, controller, robust, order=args.order,
+                                         frame_period_s=args.frame_period_s,
+                                         case_hash=grid.case_hash, options=opts,
+                                         attack_directions=directions,
+                                         progress=lambda msg: progress(f"{label}: {msg}"))
+            return design
 
         if args.tune:
-            best, rows = tune(design, model, controller, attacks, float(EV_FLEET_MW),
-                              np.arange(0, model.n_inputs, 2), weights,
+            best, rows = tune({k: make(k) for k in kinds}, model, controller, attacks,
+                              float(EV_FLEET_MW), np.arange(0, model.n_inputs, 2), weights,
                               progress=lambda msg, label=label: progress(f"{label}: {msg}"))
-            print(f"## {label}: effort-weight trade-off "
-                  f"({'sampled' if args.sampled else 'continuous'} design)\n")
+            print(f"## {label}: effort-weight trade-off\n")
             print(format_table(rows))
-            print(f"\nchosen: r_rel = {best.r_rel:g}\n", flush=True)
+            print(f"\nchosen: {best.kind} design, r_rel = {best.r_rel:g}\n", flush=True)
             gain = best.gain
         else:
-            gain = design(args.r_rel)
+            gain = make(kinds[0])(args.r_rel)
         stem.parent.mkdir(parents=True, exist_ok=True)
         save_gain_file(stem, gain)
         progress(f"{label}: verified gain written to {stem}.npz / {stem}.json")

@@ -78,3 +78,43 @@ def test_bag_info_hints_at_recover_and_recover_fixes_it(tmp_path):
     assert p.returncode == 0 and "recovered" in p.stdout, p.stderr
     p = evshield("bag", "info", str(tmp_path / "killed"))
     assert p.returncode == 0 and "/evshield/pmu" in p.stdout
+
+
+SYNTHESIZE_CASES = [
+    pytest.param(["--controller", "mixed", "--robust", "--tune", "--weights", "-1"],
+                 "--weights must be positive, got -1", id="tune-weight-negative"),
+    pytest.param(["--controller", "mixed", "--tune", "--weights", "0.1,nan"],
+                 "--weights must be positive, got nan", id="tune-weight-nan"),
+    pytest.param(["--controller", "mixed", "--tune", "--weights", ","],
+                 "--weights: no values given", id="tune-weights-empty"),
+    pytest.param(["--controller", "mixed", "--weights", "0.1"], "--weights needs --tune",
+                 id="weights-without-tune"),
+    pytest.param(["--controller", "mixed", "--r-rel", "0"], "--r-rel must be positive, got 0",
+                 id="r-rel-zero"),
+    pytest.param(["--controller", "mixed", "--lam", "-1"], "--lam must be >= 0, got -1",
+                 id="lam-negative"),
+    pytest.param(["--controller", "mixed", "--robust", "--eps", "1.5"],
+                 "--eps must be below 1, got 1.5", id="eps-above-one"),
+    pytest.param(["--design", "sampled", "--controller", "hinf"],
+                 "--design sampled/both: 'h2' and 'mixed' only", id="sampled-hinf"),
+    pytest.param(["--design", "both", "--controller", "hinf", "--tune"],
+                 "--design sampled/both: 'h2' and 'mixed' only", id="both-hinf"),
+    pytest.param(["--design", "both", "--controller", "mixed"], "--design both needs --tune",
+                 id="both-without-tune"),
+    pytest.param(["--controller", "h2", "--frame-period-s", "0"],
+                 "--frame-period-s must be in (0, 1) s, got 0.0", id="frame-period-zero"),
+    pytest.param(["--controller", "h2", "--order", "0"], "--order must be positive, got 0",
+                 id="order-zero"),
+]
+
+
+@pytest.mark.parametrize("args,message", SYNTHESIZE_CASES)
+def test_synthesize_bad_options_fail_before_andes(tmp_path, args, message):
+    p = evshield("synthesize", *args, "--out", str(tmp_path / "X"), cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("evshield synthesize: error: ") and message in lines[0], p.stderr
+    assert "loading the ANDES case" not in p.stderr  # refused before the slow linearization
+    assert "Traceback" not in p.stderr
+    assert list(tmp_path.iterdir()) == []  # nothing written

@@ -211,8 +211,10 @@ class SynthesisResult:
     frame_period_s : float or None
         Sample period of a discrete-time design (None: continuous).  The
         bounds are then those of the sampled loop: ``rho`` on its H-inf norm
-        (Hz per MW), ``gamma2`` on ``T`` times its squared H2 norm (the
-        continuous-time units, so both designs compare).
+        (Hz per MW), ``gamma2`` on its squared H2 norm over ``T`` (the
+        continuous-time units, so both designs compare).  Its objective (40)
+        weighs ``gamma2 / gamma2_ol`` and ``(rho / rho_ol)^2`` (the sampled
+        H-inf LMI is affine in ``rho^2``).
     """
 
     K: np.ndarray
@@ -304,7 +306,7 @@ def hinf_norm_sampled(Phi, Gd, C, D, dt_s: float) -> float:
 
 
 def h2_norm_squared_sampled(Phi, Gd, C, dt_s: float) -> float:
-    """``T`` times the squared H2 norm of ``ss(Phi, Gd, C, 0, T)``: the continuous-time units.
+    """The squared H2 norm of ``ss(Phi, Gd, C, 0, T)`` over ``T``: the continuous-time units.
 
     ``trace(C P C^T) / T`` with ``P = Phi P Phi^T + Gd Gd^T``; as ``T -> 0`` it tends to the
     squared H2 norm of the continuous plant (``Gd ~ T Bd``).
@@ -512,14 +514,17 @@ def _solve(problem, labels, opts: SynthesisOptions, what: str):
 
     Returns (residuals, solver used, solve time summed, number of solves)."""
     solver = str(opts.solver).upper()
-    first = "SCS" if solver == "AUTO" else solver
+    sampled = opts.frame_period_s is not None
+    # AUTO: SCS, then Clarabel; for a sampled-loop design Clarabel alone (measured on the
+    # 30-state IEEE-39 model: SCS stalls at 1e-4 residuals within 90 s; Clarabel 4-5 min)
+    first = ("CLARABEL" if sampled else "SCS") if solver == "AUTO" else solver
     base = dict(DEFAULT_SOLVER_OPTIONS[first])
-    if first == "SCS" and opts.frame_period_s is not None:
+    if first == "SCS" and sampled:
         base.update(SCS_SAMPLED_OPTIONS)
     attempts = [(first, dict(base, **opts.solver_options))]
     if opts.retry and solver == "SCS":
         attempts.append(("SCS", dict(attempts[0][1], **SCS_RETRY_OPTIONS)))
-    elif opts.retry and solver == "AUTO":
+    elif opts.retry and solver == "AUTO" and not sampled:
         attempts.append(("CLARABEL", dict(DEFAULT_SOLVER_OPTIONS["CLARABEL"])))
     total = 0.0
     failures = []

@@ -83,6 +83,7 @@ class TuneRow:
     r_rel: float
     passed: bool
     reason: str
+    kind: str = ""                       # which design (e.g. 'continuous', 'sampled')
     gain: GainFile | None = None
     hinf_ratio: float | None = None      # sampled full loop ||w->y||_inf, closed / open
     h2: float | None = None              # verified H2 norm of the design loop
@@ -102,12 +103,12 @@ class TuneRow:
               " ".join(f"{k} {v:.1f}x" for k, v in self.attack_margin.items()))
         dl = "–" if self.delay_margin_ms is None else (
             "> 100" if math.isinf(self.delay_margin_ms) else f"{self.delay_margin_ms:.0f}")
-        return [f"{self.r_rel:g}", f(self.hinf_ratio and 100 * self.hinf_ratio, ".2f"),
+        return [self.kind or "–", f"{self.r_rel:g}", f(self.hinf_ratio and 100 * self.hinf_ratio, ".2f"),
                 f(self.h2, ".3e"), f(self.peak_ev_mw, ".0f"), dm, dl, am,
                 f(self.synthesis_s, ".0f"), "pass" if self.passed else f"fail: {self.reason}"]
 
 
-TABLE_HEAD = ["r_rel", "closed/open H∞ (%)", "H2", "peak EV MW", "disk σ=0", "delay margin ms",
+TABLE_HEAD = ["design", "r_rel", "closed/open H∞ (%)", "H2", "peak EV MW", "disk σ=0", "delay margin ms",
               "attack-gain margin", "synthesis s", "verdict"]
 
 
@@ -133,7 +134,7 @@ def evaluate(full: LinearModel, gain: GainFile, attacks: Sequence[LinearAttack],
     return peak, which, peak <= fleet_mw
 
 
-def tune(design: Callable[[float], GainFile], full: LinearModel, controller: str,
+def tune(design, full: LinearModel, controller: str,
          attacks: Sequence[LinearAttack], fleet_mw: float, p_columns,
          weights: Sequence[float] = DEFAULT_WEIGHTS, duration_s: float = 30.0,
          progress: Callable[[str], None] | None = None) -> tuple[TuneRow, list[TuneRow]]:
@@ -141,8 +142,9 @@ def tune(design: Callable[[float], GainFile], full: LinearModel, controller: str
 
     Parameters
     ----------
-    design : callable(r_rel) -> GainFile
-        Designs and verifies one candidate (raises :class:`SynthesisError` if it fails).
+    design : callable(r_rel) -> GainFile, or mapping of str to such callables
+        Designs and verifies one candidate (raises :class:`SynthesisError` if it fails); a
+        mapping sweeps every weight with each design (e.g. continuous and sampled-loop).
     full : LinearModel              full-order grid model
     controller : {'h2', 'hinf', 'mixed'}   for the paper's Table 3 range
     attacks : sequence of LinearAttack     the paper's four attacks
@@ -162,37 +164,47 @@ def tune(design: Callable[[float], GainFile], full: LinearModel, controller: str
     if not weights or any(not (w > 0 and math.isfinite(w)) for w in weights):
         raise ValueError(f"tune: effort weights must be positive numbers, got {weights}")
     paper = PAPER_SIGMA0[controller]
+    designs = design if isinstance(design, dict) else {"": design}
     rows = []
-    for w in weights:
-        say(f"tune: r_rel = {w:g}")
-        try:
-            g = design(w)
-        except SynthesisError as exc:
-            rows.append(TuneRow(w, False, str(exc).split(": ", 1)[-1][:160]))
-            say(f"tune: r_rel = {w:g}: design failed: {rows[-1].reason}")
-            continue
-        ver, extra = g.verification, g.extra
-        ratio = ver["sampled_hinf_closed_loop"] / ver["sampled_hinf_open_loop"]
-        peak, which, fits = evaluate(full, g, attacks, fleet_mw, p_columns, duration_s)
-        m = g.margins or {}
-        k0 = m.get("skews", []).index(0.0) if 0.0 in m.get("skews", []) else None
-        disk = None if k0 is None else (float(m["multiloop_gain_min"][k0]),
-                                        float(m["multiloop_gain_max"][k0]))
-        reasons = []
-        if not fits:
-            reasons.append(f"peak EV power {peak:.0f} MW exceeds the {fleet_mw:.0f} MW fleet "
-                           f"({which})")
-        if disk is None or not (disk[0] <= paper[0] and disk[1] >= paper[1]):
-            reasons.append(f"disk margin at sigma=0 below the paper's {paper[0]}/{paper[1]}")
-        am = {d["direction"]: d["ratio"] for d in extra.get("attack_gain_margin", [])}
-        rows.append(TuneRow(w, not reasons, "; ".join(reasons), g, ratio, ver.get("h2_norm"),
-                            peak, which, disk, 1e3 * float(extra.get("delay_margin_s", math.nan)),
-                            {k: float(v) for k, v in am.items()},
-                            extra.get("timings_s", {}).get("synthesis_s")))
-        say(f"tune: r_rel = {w:g}: closed/open {100 * ratio:.2f} %, peak EV {peak:.0f} MW, "
-            f"{'pass' if not reasons else 'fail: ' + rows[-1].reason}")
+    for kind, make in designs.items():
+        for w in weights:
+            rows.append(_candidate(make, kind, w, full, attacks, fleet_mw, p_columns, paper,
+                                   duration_s, say))
     ok = [r for r in rows if r.passed]
     if not ok:
         raise SynthesisError("tune: no effort weight passes: " + "; ".join(
-            f"r_rel {r.r_rel:g}: {r.reason}" for r in rows))
+            f"{r.kind + ' ' if r.kind else ''}r_rel {r.r_rel:g}: {r.reason}" for r in rows))
     return min(ok, key=lambda r: r.hinf_ratio), rows
+
+
+def _candidate(make, kind, w, full, attacks, fleet_mw, p_columns, paper, duration_s, say):
+    """Design, simulate and judge one candidate; a :class:`TuneRow`."""
+    tag = f"{kind + ' ' if kind else ''}r_rel = {w:g}"
+    say(f"tune: {tag}")
+    try:
+        g = make(w)
+    except SynthesisError as exc:
+        row = TuneRow(w, False, str(exc).split(": ", 1)[-1][:160], kind)
+        say(f"tune: {tag}: design failed: {row.reason}")
+        return row
+    ver, extra = g.verification, g.extra
+    ratio = ver["sampled_hinf_closed_loop"] / ver["sampled_hinf_open_loop"]
+    peak, which, fits = evaluate(full, g, attacks, fleet_mw, p_columns, duration_s)
+    m = g.margins or {}
+    k0 = m.get("skews", []).index(0.0) if 0.0 in m.get("skews", []) else None
+    disk = None if k0 is None else (float(m["multiloop_gain_min"][k0]),
+                                    float(m["multiloop_gain_max"][k0]))
+    reasons = []
+    if not fits:
+        reasons.append(f"peak EV power {peak:.0f} MW exceeds the {fleet_mw:.0f} MW fleet "
+                       f"({which})")
+    if disk is None or not (disk[0] <= paper[0] and disk[1] >= paper[1]):
+        reasons.append(f"disk margin at sigma=0 below the paper's {paper[0]}/{paper[1]}")
+    am = {d["direction"]: d["ratio"] for d in extra.get("attack_gain_margin", [])}
+    row = TuneRow(w, not reasons, "; ".join(reasons), kind, g, ratio, ver.get("h2_norm"),
+                  peak, which, disk, 1e3 * float(extra.get("delay_margin_s", math.nan)),
+                  {k: float(v) for k, v in am.items()},
+                  extra.get("timings_s", {}).get("synthesis_s"))
+    say(f"tune: {tag}: closed/open {100 * ratio:.2f} %, peak EV {peak:.0f} MW, "
+        f"{'pass' if not reasons else 'fail: ' + row.reason}")
+    return row

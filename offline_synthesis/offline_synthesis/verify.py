@@ -152,11 +152,12 @@ def perturbed_abscissae(A, B, K, level: float, n_draws: int, rng: np.random.Gene
 
 
 def _sampled_h2(Phi, Gam, Gd, Cz, Dz, K, dt_s: float) -> float:
-    """``sqrt(T)`` times the H2 norm of the sampled loop (continuous-time units); inf if unstable."""
+    """H2 norm of the sampled loop over ``sqrt(T)`` (continuous-time units, see
+    :func:`lmi.h2_norm_squared_sampled`); inf if unstable."""
     Acl = Phi + Gam @ K
     if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1:
         return math.inf
-    return float(control.norm(control.ss(Acl, Gd, Cz + Dz @ K, 0, dt_s), p=2)) * math.sqrt(dt_s)
+    return float(control.norm(control.ss(Acl, Gd, Cz + Dz @ K, 0, dt_s), p=2)) / math.sqrt(dt_s)
 
 
 def _sampled_hinf(Acl, Gd, Cz, Dzw, dt_s: float) -> float:
