@@ -43,6 +43,9 @@ def add_parser(sub) -> None:
                    help="pole bound: closed-loop Re(s) <= -LAM, 1/s (eq. 19; default 0.1)")
     p.add_argument("--eps", type=float, default=0.2,
                    help="per-channel EV-feedback uncertainty of robust designs (default 0.2)")
+    p.add_argument("--pmu-noise-hz", type=float, default=1e-3,
+                   help="PMU frequency noise (rms) of the observer weight R = noise^2 I, Hz "
+                        "(default 0.001; smaller = faster observer)")
     p.add_argument("--design", choices=("continuous", "sampled", "both"), default="continuous",
                    help="continuous-time LMIs (default), or the sampled loop: discrete-time LMIs "
                         "at the frame period (delta form, Clarabel, 4-5 min per design; h2 and "
@@ -52,7 +55,7 @@ def add_parser(sub) -> None:
                    help="sweep the effort weight (--weights), keep the most attenuating gain "
                         "that passes; print the trade-off table")
     p.add_argument("--weights", default=None, metavar="LIST",
-                   help="comma-separated r_rel values for --tune (default 0.1,0.05,0.03,0.02,"
+                   help="comma-separated r_rel values for --tune (default 0.1,0.05,0.03,0.025,0.02,"
                         "0.015,0.01)")
     p.add_argument("--case", default=None, help="ANDES case file (default: the project's case)")
     p.add_argument("--out", required=True, metavar="PATH",
@@ -126,6 +129,7 @@ def main(args) -> int:
     if not (0 < args.frame_period_s < 1):
         raise ValueError(f"--frame-period-s must be in (0, 1) s, got {args.frame_period_s}")
     _number("--r-rel", args.r_rel, positive=True)
+    _number("--pmu-noise-hz", args.pmu_noise_hz, positive=True)
     _number("--lam", args.lam, positive=False)
     if not 0 <= _number("--eps", args.eps, positive=False) < 1:
         raise ValueError(f"--eps must be below 1, got {args.eps}")
@@ -165,6 +169,7 @@ def main(args) -> int:
                                          frame_period_s=args.frame_period_s,
                                          case_hash=grid.case_hash, options=opts,
                                          attack_directions=directions,
+                                         pmu_noise_hz=args.pmu_noise_hz,
                                          progress=lambda msg: progress(f"{label}: {msg}"))
             return design
 

@@ -464,16 +464,17 @@ def ev_impact_markdown(res, base: dict) -> str:
 DIFFERENCES_ALL = st.DIFFERENCES + [
     "Table 2: the unmitigated impact grows linearly with the magnitude, as in the paper, from "
     "the smaller base of our better-damped grid (0.04-0.35 Hz against the paper's 0.17-1.58 Hz). "
-    "Mitigated, every row ends near the 0.03 Hz engagement threshold, so the reduction shrinks "
-    "with the attack (about 10-30 % at 100 MW, where the unmitigated max is only 0.03-0.04 Hz).",
+    "Mitigated (defender always engaged, as in the paper's section 4.6), the residual also "
+    "scales with the attack, so the reduction stays about the same across magnitudes.",
     "Table 3: for robust H2 and mixed, our gain limits match the paper's at sigma = -2 and -1 "
     "and the lower limits at sigma = 1 and 2; at sigma >= 0 our upper limits are far larger "
     "(the loop tolerates large gain increases) and the sigma = 0 lower limit smaller (0.04 "
     "against 0.18). Our H-inf gain has the same margins as the others at negative sigma, where "
     "the paper's is wider (0.20-0.29 lower limits).",
-    "Table 4: up to 10 ms of delay hardly changes our max |Δf| (+2-3 %), unlike the paper's "
-    "5-13x growth: our loop's crossover is well below 1/(10 ms), and the max is set by the "
-    "engagement threshold, not by the closed-loop residual.",
+    "Table 4: the tuned loop is verified stable with up to 10 ms of delay on the sampled "
+    "model (its delay margin is in the gain file); against the frequency-feedback attack 3 the "
+    "residual is so small that delays up to 10 ms change it little, unlike the paper's 5-13x "
+    "growth.",
     "EV-feedback uncertainty: ±5 % per channel, redrawn every frame, averages out through the "
     "grid's inertia; it moves our max |Δf| by < 0.001 Hz for either controller, so Fig. 25's "
     "robust-better-than-nominal is not visible here (the nominal mixed gain is even slightly "

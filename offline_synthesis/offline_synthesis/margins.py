@@ -79,8 +79,9 @@ def sensitivity(A, B, K) -> control.StateSpace:
     return control.ss(A + B @ K, B, K, np.eye(B.shape[1]))
 
 
-def _hinf(A, B, C, D) -> float:
-    return float(control.linfnorm(control.ss(A, B, C, D), tol=1e-9)[0])
+def _hinf(A, B, C, D, dt_s=None) -> float:
+    sys = control.ss(A, B, C, D) if dt_s is None else control.ss(A, B, C, D, dt_s)
+    return float(control.linfnorm(sys, tol=1e-9)[0])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,8 +141,8 @@ class DiskMarginTable:
                           row("loop-at-time", self.loop_gain)])
 
 
-def disk_margins(A, B, K, skews=SKEWS, input_names=None, loop_at_a_time: bool = True
-                 ) -> DiskMarginTable:
+def disk_margins(A, B, K, skews=SKEWS, input_names=None, loop_at_a_time: bool = True,
+                 dt_s: float | None = None) -> DiskMarginTable:
     """Disk margins of ``u = K x`` at the plant input for each skew.
 
     Parameters
@@ -158,6 +159,9 @@ def disk_margins(A, B, K, skews=SKEWS, input_names=None, loop_at_a_time: bool = 
         Channel names for ``worst_channel`` (default ``u0, u1, ...``).
     loop_at_a_time : bool, optional
         Also compute the per-channel margins (m SISO H-inf norms per skew).
+    dt_s : float, optional
+        Sampled loop: ``A``, ``B`` are the ZOH ``Phi``, ``Gamma`` at this period and ``u_k =
+        K x_k``; the sensitivity ``I + K (zI - Phi - Gamma K)^-1 Gamma`` is then discrete.
 
     Returns
     -------
@@ -175,17 +179,19 @@ def disk_margins(A, B, K, skews=SKEWS, input_names=None, loop_at_a_time: bool = 
     if len(names) != m:
         raise ValueError(f"input_names: expected {m} names, found {len(names)}")
     Acl = A + B @ K
-    stable = np.max(np.linalg.eigvals(Acl).real) < 0
+    ev = np.linalg.eigvals(Acl)
+    stable = np.max(ev.real) < 0 if dt_s is None else np.max(np.abs(ev)) < 1
     multi, multi_gain, loop_gain, worst = [], [], [], []
     loop = np.zeros((len(skews), m))
     for i, s in enumerate(skews):
         d = (1 + s) / 2  # S + (s - 1)/2 I = ss(A + B K, B, K, (1 + s)/2 I)
-        a = 1.0 / _hinf(Acl, B, K, d * np.eye(m)) if stable else 0.0
+        a = 1.0 / _hinf(Acl, B, K, d * np.eye(m), dt_s) if stable else 0.0
         multi.append(a)
         multi_gain.append(gain_range(a, s))
         if loop_at_a_time and stable:
             for j in range(m):
-                loop[i, j] = 1.0 / _hinf(Acl, B[:, j:j + 1], K[j:j + 1, :], np.array([[d]]))
+                loop[i, j] = 1.0 / _hinf(Acl, B[:, j:j + 1], K[j:j + 1, :], np.array([[d]]),
+                                         dt_s)
         jw = int(np.argmin(loop[i])) if loop_at_a_time else 0
         worst.append(names[jw] if loop_at_a_time else "")
         loop_gain.append(gain_range(loop[i, jw], s) if loop_at_a_time else (math.nan, math.nan))

@@ -25,7 +25,7 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                       order: int = 30, frame_period_s: float = 0.01, case_hash: str = "",
                       options: SynthesisOptions | None = None, observer_Q=None, observer_R=None,
                       margins: bool | None = None, n_draws: int = 200, seed: int = 0,
-                      attack_directions=None,
+                      attack_directions=None, pmu_noise_hz: float = PMU_NOISE_HZ,
                       progress: Callable[[str], None] | None = None) -> GainFile:
     """Design, verify and package one controller.
 
@@ -53,6 +53,9 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         Compute disk margins (default: for robust designs only).
     n_draws, seed : int, optional
         Monte-Carlo draws per level and seed for the verification.
+    pmu_noise_hz : float, optional
+        PMU frequency noise (rms) of the default observer weight ``R = pmu_noise_hz^2 I``,
+        Hz (default :data:`PMU_NOISE_HZ`); smaller = faster observer.
     attack_directions : mapping of str to (q, p) arrays, optional
         Frequency-feedback attack gains (MW/Hz) on ``full_model.Bd`` along which the
         attack-gain margin is computed, besides the worst direction found
@@ -88,7 +91,9 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
     t = time.perf_counter()
     model = red.reduced
     Q_obs = np.eye(order) if observer_Q is None else observer_Q
-    R_obs = PMU_NOISE_HZ**2 * np.eye(model.n_outputs) if observer_R is None else observer_R
+    if not (pmu_noise_hz > 0 and np.isfinite(pmu_noise_hz)):
+        raise ValueError(f"pmu_noise_hz must be positive, got {pmu_noise_hz}")
+    R_obs = pmu_noise_hz**2 * np.eye(model.n_outputs) if observer_R is None else observer_R
     L = lqr_observer(model.A, model.C, Q_obs, R_obs)
     obs = discrete_observer(model.A, model.B, model.C, L, frame_period_s)
     timings["observer_s"] = time.perf_counter() - t
@@ -121,11 +126,17 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         + "; attack gain " + ", ".join(f"{m.direction} {m.ratio:.1f}x ({m.defended_mw_per_hz:.0f}"
                                        f" vs {m.undefended_mw_per_hz:.0f} MW/Hz)" for m in agm))
 
-    table = None
+    table = sampled_disk = None
     if margins if margins is not None else robust:
         t = time.perf_counter()
         say("margins: disk margins at the plant input")
+        # on the continuous-time design loop, as the paper's Table 3 (MATLAB diskmargin) ...
         table = disk_margins(model.A, model.B, res.K, input_names=model.input_names)
+        # ... and on the loop sampled at the frame period (what runs), skew 0
+        from .lmi import sampled_plant
+        Phi, Gam, _ = sampled_plant(model.A, model.B, model.Bd, frame_period_s)
+        sampled_disk = disk_margins(Phi, Gam, res.K, skews=(0.0,), loop_at_a_time=False,
+                                    dt_s=frame_period_s).multiloop_gain[0]
         timings["margins_s"] = time.perf_counter() - t
         say("margins:\n" + table.format())
 
@@ -149,6 +160,9 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                f"sampled at {res.frame_period_s:g} s",
                "delay_margin_s": float(dmargin) if np.isfinite(dmargin) else str(dmargin),
                "attack_gain_margin": [m.to_dict() for m in agm],
-               "observer": "lqr_observer Q=I R=(1 mHz)^2 I" if observer_Q is None and
+               "sampled_disk_margin_sigma0": None if sampled_disk is None else
+               [float(v) if np.isfinite(v) else str(v) for v in sampled_disk],
+               "observer": f"lqr_observer Q=I R=({1e3 * pmu_noise_hz:g} mHz)^2 I"
+               if observer_Q is None and
                observer_R is None else "lqr_observer custom Q/R",
                "observer_abscissa": float(np.max(np.linalg.eigvals(model.A - L @ model.C).real))})

@@ -29,7 +29,7 @@ from .observer import discrete_observer
 #: Paper Table 3, skew sigma = 0: (F_min, F_max) per controller.
 PAPER_SIGMA0 = {"h2": (0.18, 5.56), "hinf": (0.41, 2.17), "mixed": (0.18, 5.45)}
 #: Effort weights swept by default (r_rel of :class:`lmi.SynthesisOptions`).
-DEFAULT_WEIGHTS = (0.1, 0.05, 0.03, 0.02, 0.015, 0.01)
+DEFAULT_WEIGHTS = (0.1, 0.05, 0.03, 0.025, 0.02, 0.015, 0.01)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +89,8 @@ class TuneRow:
     h2: float | None = None              # verified H2 norm of the design loop
     peak_ev_mw: float | None = None      # largest total |P_EV| over the attacks, MW
     peak_attack: str = ""
-    disk_sigma0: tuple | None = None     # (F_min, F_max), simultaneous
+    disk_sigma0: tuple | None = None     # (F_min, F_max), simultaneous, continuous loop
+    sampled_disk_sigma0: tuple | None = None  # the same on the loop sampled at the frame period
     delay_margin_ms: float | None = None
     attack_margin: dict | None = None    # direction -> ratio
     synthesis_s: float | None = None
@@ -97,8 +98,10 @@ class TuneRow:
     def cells(self) -> list[str]:
         def f(v, fmt):
             return "–" if v is None else format(v, fmt)
+        def disk(d):
+            return "–" if d is None else f"{float(d[0]):.2f}/{float(d[1]):.2f}"
         dm = ("–" if self.disk_sigma0 is None else
-              f"{self.disk_sigma0[0]:.2f}/{self.disk_sigma0[1]:.2f}")
+              f"{disk(self.disk_sigma0)} ({disk(self.sampled_disk_sigma0)})")
         am = ("–" if not self.attack_margin else
               " ".join(f"{k} {v:.1f}x" for k, v in self.attack_margin.items()))
         dl = "–" if self.delay_margin_ms is None else (
@@ -108,7 +111,7 @@ class TuneRow:
                 f(self.synthesis_s, ".0f"), "pass" if self.passed else f"fail: {self.reason}"]
 
 
-TABLE_HEAD = ["design", "r_rel", "closed/open H∞ (%)", "H2", "peak EV MW", "disk σ=0", "delay margin ms",
+TABLE_HEAD = ["design", "r_rel", "closed/open H∞ (%)", "H2", "peak EV MW", "disk σ=0 (sampled)", "delay margin ms",
               "attack-gain margin", "synthesis s", "verdict"]
 
 
@@ -201,10 +204,12 @@ def _candidate(make, kind, w, full, attacks, fleet_mw, p_columns, paper, duratio
     if disk is None or not (disk[0] <= paper[0] and disk[1] >= paper[1]):
         reasons.append(f"disk margin at sigma=0 below the paper's {paper[0]}/{paper[1]}")
     am = {d["direction"]: d["ratio"] for d in extra.get("attack_gain_margin", [])}
-    row = TuneRow(w, not reasons, "; ".join(reasons), kind, g, ratio, ver.get("h2_norm"),
-                  peak, which, disk, 1e3 * float(extra.get("delay_margin_s", math.nan)),
-                  {k: float(v) for k, v in am.items()},
-                  extra.get("timings_s", {}).get("synthesis_s"))
+    row = TuneRow(w, not reasons, "; ".join(reasons), kind, gain=g, hinf_ratio=ratio,
+                  h2=ver.get("h2_norm"), peak_ev_mw=peak, peak_attack=which, disk_sigma0=disk,
+                  sampled_disk_sigma0=extra.get("sampled_disk_margin_sigma0"),
+                  delay_margin_ms=1e3 * float(extra.get("delay_margin_s", math.nan)),
+                  attack_margin={k: float(v) for k, v in am.items()},
+                  synthesis_s=extra.get("timings_s", {}).get("synthesis_s"))
     say(f"tune: {tag}: closed/open {100 * ratio:.2f} %, peak EV {peak:.0f} MW, "
         f"{'pass' if not reasons else 'fail: ' + row.reason}")
     return row
