@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from evshield.contract import ATTACK_BUSES, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
+from evshield.contract import ATTACK_BUSES, FRAME_PERIOD_S, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
 
 from .dynamic import attack_step, design_dynamic_attack, design_frequency_feedback_attack
 from .recon import chirp_mw, estimate_response, square_wave_mw
@@ -327,3 +327,70 @@ def make_strategy(name: str, buses: Sequence[int] = ATTACK_BUSES, **kwargs) -> A
     if cls is NoAttack:
         return cls(buses)
     return cls(buses, **kwargs)
+
+
+#: The attacker node's parameters and their defaults (names and units of params.yaml).
+PARAMS = {
+    "strategy": "static",
+    "attack_buses": list(ATTACK_BUSES),
+    "total_mw": 800.0,
+    "start_s": 5.0,
+    "stop_s": -1.0,
+    "weights": [],
+    "frame_period_s": FRAME_PERIOD_S,
+    "freq_hz": 0.0,
+    "recon_start_s": 0.0,
+    "recon_s": 60.0,
+    "chirp_mw": 40.0,
+    "chirp_f0_hz": 0.1,
+    "chirp_f1_hz": 3.0,
+    "linear_model_path": "",
+    "lambda_att": 0.3,
+    "sensors": ["all"],
+    "target_modes": "inter-area",
+    "n_modes": 3,
+    "kick_s": 0.1,
+    "kick_fraction": 0.1,
+}
+
+
+def load_attacker_model(path: str):
+    """The attacker's LinearModel: ``path``, or the project's linearization when empty."""
+    from importlib import resources
+
+    from offline_synthesis.linear import LinearModel
+
+    src = path or resources.files("offline_synthesis") / "case" / "ieee39_linear.npz"
+    try:
+        return LinearModel.load(src)
+    except (OSError, KeyError, ValueError) as exc:
+        raise AttackError(f"linear_model_path {src}: {exc}") from None
+
+
+def strategy_from_params(p: dict) -> AttackStrategy:
+    """The strategy of the attacker node's parameters ``p`` (names and units of params.yaml;
+    every key the strategy uses must be present).  Also used by ``evshield run`` to refuse a
+    scenario whose attack cannot be designed before any node starts."""
+    name = p["strategy"]
+    common = dict(total_mw=p["total_mw"], start_s=p["start_s"], weights=p["weights"],
+                  stop_s=p["stop_s"] if p["stop_s"] >= 0 else float("inf"))
+    if name == "none":
+        kwargs = {}
+    elif name == "switching":
+        kwargs = dict(common, freq_hz=p["freq_hz"], recon_start_s=p["recon_start_s"],
+                      recon_s=p["recon_s"], chirp_mw=p["chirp_mw"], chirp_f0_hz=p["chirp_f0_hz"],
+                      chirp_f1_hz=p["chirp_f1_hz"])
+    elif name == "dynamic":
+        modes = str(p["target_modes"])
+        kwargs = dict(common, model=load_attacker_model(p["linear_model_path"]),
+                      lambda_att=p["lambda_att"],
+                      sensors=None if list(p["sensors"]) == ["all"] else list(p["sensors"]),
+                      modes=int(modes) if modes.isdigit() else modes, kick_s=p["kick_s"],
+                      kick_fraction=p["kick_fraction"], frame_period_s=p["frame_period_s"])
+    elif name == "dynamic_estimator":
+        kwargs = dict(common, model=load_attacker_model(p["linear_model_path"]),
+                      lambda_att=p["lambda_att"], n_modes=p["n_modes"], kick_s=p["kick_s"],
+                      kick_fraction=p["kick_fraction"])
+    else:
+        kwargs = common
+    return make_strategy(name, p["attack_buses"], **kwargs)

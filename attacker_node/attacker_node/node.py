@@ -20,21 +20,8 @@ from evshield import contract as ct
 from rclpy.node import Node
 
 from evshield import rosnode as ru
-from .core import AttackError, make_strategy
+from .core import PARAMS, strategy_from_params
 from .dynamic import estimator_attack_bound
-
-
-def load_attacker_model(path: str):
-    """The attacker's LinearModel: ``path``, or the project's linearization when empty."""
-    from importlib import resources
-
-    from offline_synthesis.linear import LinearModel
-
-    src = path or resources.files("offline_synthesis") / "case" / "ieee39_linear.npz"
-    try:
-        return LinearModel.load(src)
-    except (OSError, KeyError, ValueError) as exc:
-        raise AttackError(f"linear_model_path {src}: {exc}") from None
 
 
 class AttackerNode(Node):
@@ -42,51 +29,40 @@ class AttackerNode(Node):
     def __init__(self):
         super().__init__(ct.NODE_NAMES["attacker_node"], **ru.NODE_OPTIONS)
         d = lambda *a: ru.declare(self, *a)  # noqa: E731
-        strategy = d("strategy", "static", "'none', 'static', 'switching', 'dynamic' (frequency "
+        strategy = d("strategy", PARAMS["strategy"], "'none', 'static', 'switching', 'dynamic' (frequency "
                                            "feedback) or 'dynamic_estimator'")
-        buses = d("attack_buses", list(ct.ATTACK_BUSES), "attacked buses (channel order)")
-        total_mw = d("total_mw", 800.0, "attack size (static step / switching on-level / dynamic "
+        buses = d("attack_buses", PARAMS["attack_buses"], "attacked buses (channel order)")
+        total_mw = d("total_mw", PARAMS["total_mw"], "attack size (static step / switching on-level / dynamic "
                                         "saturation), MW, split over the buses")
-        start_s = d("start_s", 5.0, "attack start, s")
-        stop_s = d("stop_s", -1.0, "attack end, s (< 0: never)")
-        weights = d("weights", [], "split weights per bus ([] = equal)")
-        frame_period_s = d("frame_period_s", ct.FRAME_PERIOD_S, "PMU frame period, s")
-        freq_hz = d("freq_hz", 0.0, "switching: frequency, Hz (0: find it by reconnaissance)")
-        recon_start_s = d("recon_start_s", 0.0, "switching: reconnaissance start, s")
-        recon_s = d("recon_s", 60.0, "switching: reconnaissance (chirp) duration, s")
-        chirp_mw = d("chirp_mw", 40.0, "switching: chirp amplitude, MW total")
-        chirp_f0_hz = d("chirp_f0_hz", 0.1, "switching: chirp start frequency, Hz")
-        chirp_f1_hz = d("chirp_f1_hz", 3.0, "switching: chirp end frequency, Hz")
-        model_path = d("linear_model_path", "", "dynamic: the attacker's LinearModel .npz "
+        start_s = d("start_s", PARAMS["start_s"], "attack start, s")
+        stop_s = d("stop_s", PARAMS["stop_s"], "attack end, s (< 0: never)")
+        weights = d("weights", PARAMS["weights"], "split weights per bus ([] = equal)")
+        frame_period_s = d("frame_period_s", PARAMS["frame_period_s"], "PMU frame period, s")
+        freq_hz = d("freq_hz", PARAMS["freq_hz"], "switching: frequency, Hz (0: find it by reconnaissance)")
+        recon_start_s = d("recon_start_s", PARAMS["recon_start_s"], "switching: reconnaissance start, s")
+        recon_s = d("recon_s", PARAMS["recon_s"], "switching: reconnaissance (chirp) duration, s")
+        chirp_mw = d("chirp_mw", PARAMS["chirp_mw"], "switching: chirp amplitude, MW total")
+        chirp_f0_hz = d("chirp_f0_hz", PARAMS["chirp_f0_hz"], "switching: chirp start frequency, Hz")
+        chirp_f1_hz = d("chirp_f1_hz", PARAMS["chirp_f1_hz"], "switching: chirp end frequency, Hz")
+        model_path = d("linear_model_path", PARAMS["linear_model_path"], "dynamic: the attacker's LinearModel .npz "
                                                 "('' = the project's 39-bus linearization)")
-        lambda_att = d("lambda_att", 0.3, "dynamic*: target region Re(s) > lambda_att, 1/s")
-        sensors = d("sensors", ["all"], "dynamic: generator frequencies fed back (output names, "
+        lambda_att = d("lambda_att", PARAMS["lambda_att"], "dynamic*: target region Re(s) > lambda_att, 1/s")
+        sensors = d("sensors", PARAMS["sensors"], "dynamic: generator frequencies fed back (output names, "
                                         "e.g. 'G30' or 'df_G30_Hz'; ['all'] = every generator)")
-        modes = d("target_modes", "inter-area", "dynamic: targeted swing modes ('inter-area', "
+        modes = d("target_modes", PARAMS["target_modes"], "dynamic: targeted swing modes ('inter-area', "
                                                 "'all' or a count as a string)")
-        n_modes = d("n_modes", 3, "dynamic_estimator: number of targeted modes")
-        kick_s = d("kick_s", 0.1, "dynamic*: duration of the opening kick, s")
-        kick_fraction = d("kick_fraction", 0.1, "dynamic*: opening kick, fraction of the budget")
+        n_modes = d("n_modes", PARAMS["n_modes"], "dynamic_estimator: number of targeted modes")
+        kick_s = d("kick_s", PARAMS["kick_s"], "dynamic*: duration of the opening kick, s")
+        kick_fraction = d("kick_fraction", PARAMS["kick_fraction"], "dynamic*: opening kick, fraction of the budget")
         self.drop_answer_seq = d("drop_answer_seq", -1, "test hook: the first answer to this frame "
                                                         "is lost (-1 off)")
-        common = dict(total_mw=total_mw, start_s=start_s, weights=weights,
-                      stop_s=stop_s if stop_s >= 0 else float("inf"))
-        if strategy == "none":
-            kwargs = {}
-        elif strategy == "switching":
-            kwargs = dict(common, freq_hz=freq_hz, recon_start_s=recon_start_s, recon_s=recon_s,
-                          chirp_mw=chirp_mw, chirp_f0_hz=chirp_f0_hz, chirp_f1_hz=chirp_f1_hz)
-        elif strategy == "dynamic":
-            kwargs = dict(common, model=load_attacker_model(model_path), lambda_att=lambda_att,
-                          sensors=None if list(sensors) == ["all"] else list(sensors),
-                          modes=int(modes) if modes.isdigit() else modes, kick_s=kick_s,
-                          kick_fraction=kick_fraction, frame_period_s=frame_period_s)
-        elif strategy == "dynamic_estimator":
-            kwargs = dict(common, model=load_attacker_model(model_path), lambda_att=lambda_att,
-                          n_modes=n_modes, kick_s=kick_s, kick_fraction=kick_fraction)
-        else:
-            kwargs = common
-        self.core = make_strategy(strategy, buses, **kwargs)
+        self.core = strategy_from_params(dict(
+            strategy=strategy, attack_buses=buses, total_mw=total_mw, start_s=start_s,
+            stop_s=stop_s, weights=weights, frame_period_s=frame_period_s, freq_hz=freq_hz,
+            recon_start_s=recon_start_s, recon_s=recon_s, chirp_mw=chirp_mw,
+            chirp_f0_hz=chirp_f0_hz, chirp_f1_hz=chirp_f1_hz, linear_model_path=model_path,
+            lambda_att=lambda_att, sensors=sensors, target_modes=modes, n_modes=n_modes,
+            kick_s=kick_s, kick_fraction=kick_fraction))
         if strategy == "dynamic":
             des = self.core.design
             self.get_logger().info(

@@ -50,6 +50,21 @@ def _overrides(args, sc: scn.Scenario) -> scn.Scenario:
         raise scn.ScenarioError(f"command line: {exc}") from None
 
 
+def preflight(sc: scn.Scenario) -> None:
+    """Refuse, before any node starts or anything is written, a scenario whose attack the
+    attacker node could not build (e.g. a dynamic attack that cannot reach its region)."""
+    from attacker_node.core import PARAMS, AttackError, strategy_from_params
+    from offline_synthesis.errors import EVShieldError
+
+    from .session import node_parameters
+
+    params = {**PARAMS, **node_parameters(sc, Path("bag"))["attacker"]}
+    try:
+        strategy_from_params(params)
+    except (AttackError, EVShieldError) as exc:
+        raise ValueError(f"attack: {exc}") from None
+
+
 def main(args) -> int:
     if args.schema:
         print(scn.schema_markdown())
@@ -57,6 +72,7 @@ def main(args) -> int:
     if not args.scenario:
         raise ValueError("a scenario file is required (see --schema)")
     sc = _overrides(args, scn.load(args.scenario))
+    preflight(sc)
     if args.check:
         print(f"{args.scenario}: valid ({sc.name}, {sc['plant.type']} plant, "
               f"{sc['attack.type']} attack, {sc['duration_s']:g} s)")

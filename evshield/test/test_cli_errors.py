@@ -25,10 +25,13 @@ CASES = [
     ("s.yaml", "atack: {}", "unknown key 'atack' (did you mean 'attack'?)"),
     ("s.yaml", "ros: {domain_id: 999}", "ros.domain_id: must be in 0..101, got 999"),
     ("s.yaml", "plant: {model: nowhere.npz}", "plant.model:"),
+    ("s.yaml", "attack: {type: dynamic}\nnodes: {attacker: {lambda_att: 50.0}}",
+     "attack: frequency-feedback attack design failed"),
 ]
 
 
-@pytest.mark.parametrize("name,text,message", CASES, ids=["missing", "yaml", "key", "domain", "model"])
+@pytest.mark.parametrize("name,text,message", CASES,
+                         ids=["missing", "yaml", "key", "domain", "model", "unreachable-attack"])
 def test_run_bad_scenario(tmp_path, name, text, message):
     if text is not None:
         (tmp_path / name).write_text(text)
@@ -37,6 +40,7 @@ def test_run_bad_scenario(tmp_path, name, text, message):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], p.stderr
     assert "Traceback" not in p.stderr
+    assert not (tmp_path / "runs").exists()                 # nothing written
 
 
 def test_bag_recover_and_info_on_nonsense(tmp_path):
