@@ -532,8 +532,11 @@ def checks(results: list[CaseResult]) -> list[str]:
         k = f"cs4_mixed_a{n}"
         if k in m and m[k].get("reduction_pct"):
             red = m[k]["reduction_pct"]["max"]
+            goal = 95 if n < 3 else 97
+            mean = m[k]["reduction_pct"]["mean"]
             text = (f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
-                    f"({'meets' if red >= 95 else 'below'} the 95 % goal)")
+                    f"({'meets' if red >= goal else 'below'} the {goal} % goal), mean by "
+                    f"{mean:.1f} % ({'meets' if mean >= 97 else 'below'} the 97 % goal)")
             out.append(text + ".")
     for n in (3, 4):
         tail = m.get(f"cs4_mixed_a{n}", {}).get("tail", {}).get("max_abs_dev_hz")
