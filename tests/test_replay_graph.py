@@ -44,10 +44,14 @@ def test_republish_follows_the_recorded_clock(static_run, domain_id, monkeypatch
     rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("replay_listener", context=ctx)
     got: list[tuple[float, int]] = []
+    # the contract's QoS with a deep reader history: this listener spins in Python at 4x real
+    # time, and with depth 10 a momentary stall of its executor dropped frames (seen in CI)
+    qos = contract.qos_profile(contract.PMU)
+    qos.depth = 2000
     node.create_subscription(contract.msg_class(contract.PMU), contract.PMU.name,
                              lambda m: got.append((time.monotonic(),
                                                    contract.unpack_pmu(m, names=False).seq)),
-                             contract.qos_profile(contract.PMU))
+                             qos)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     rate = 4.0
