@@ -20,14 +20,6 @@ OTHER_BUSES = [7, 15, 21, 27]
 GAINS = ("mixed_robust", "h2_robust", "hinf_robust")
 
 
-def _reduced(g, full):
-    return LinearModel(A=g.Ar, B=g.Br, Bd=g.Bdr, C=g.Cr, D=np.zeros((g.Cr.shape[0], g.Br.shape[1])),
-                       Dd=np.zeros((g.Cr.shape[0], g.Bdr.shape[1])),
-                       state_names=tuple(f"z{i}" for i in range(g.Ar.shape[0])),
-                       input_names=full.input_names, disturbance_names=full.disturbance_names,
-                       output_names=full.output_names)
-
-
 @pytest.fixture(scope="module")
 def attacks(linear_model):
     full = LinearModel.load(linear_model)
@@ -43,11 +35,11 @@ def attacks(linear_model):
 @pytest.mark.parametrize("gain", GAINS)
 @pytest.mark.parametrize("which", ["attack 3", "attack 4", "other buses"])
 def test_defended_grid_is_stable_under_the_dynamic_attack(attacks, real_gains, gain, which):
-    full, atk = attacks
+    _, atk = attacks
     own, att = atk[which]
     g = load_gain_file(GAIN_FILE.with_name(gain))
     dt = float(g.frame_period_s)
-    F = discrete_loop_matrix(own, _reduced(g, full), g.K, g.L, dt)
+    F = discrete_loop_matrix(own, g.reduced_model(), g.K, g.L, dt)
     Bw, Cy = sampled_io(own, F.shape[0], dt)
     attacked = F - Bw @ att.K @ Cy                       # w_k = -K_att df_k, held over the frame
     radius = np.max(np.abs(np.linalg.eigvals(attacked)))

@@ -498,11 +498,7 @@ def estimator_bound(gain: str = "mixed_robust") -> dict:
     m = att.modal
     ev = np.linalg.eigvals(m.A + m.B @ att.K - att.L @ m.C)
     top = ev[np.argmax(ev.real)]
-    red = LinearModel(A=g.Ar, B=g.Br, Bd=g.Bdr, C=g.Cr, D=np.zeros((g.Cr.shape[0], g.Br.shape[1])),
-                      Dd=np.zeros((g.Cr.shape[0], g.Bdr.shape[1])),
-                      state_names=tuple(f"z{i}" for i in range(g.Ar.shape[0])),
-                      input_names=full.input_names, disturbance_names=own.disturbance_names,
-                      output_names=full.output_names)
+    red = g.reduced_model()
     dt = float(g.frame_period_s)
     F = discrete_loop_matrix(own, red, g.K, g.L, dt)
     Bw, Cy = sampled_io(own, F.shape[0], dt)

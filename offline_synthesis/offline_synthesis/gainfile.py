@@ -87,6 +87,18 @@ class GainFile:
     software_version: str = __version__
     extra: dict = dataclasses.field(default_factory=dict)
 
+    def reduced_model(self):
+        """The reduced design model ``(Ar, Br, Bdr, Cr)`` as a :class:`linear.LinearModel`
+        (state names ``z0 ...``, channel names from the sidecar)."""
+        from .linear import LinearModel
+        p, m, q = self.Cr.shape[0], self.Br.shape[1], self.Bdr.shape[1]
+        return LinearModel(A=self.Ar, B=self.Br, Bd=self.Bdr, C=self.Cr, D=np.zeros((p, m)),
+                           Dd=np.zeros((p, q)),
+                           state_names=tuple(f"z{i}" for i in range(self.Ar.shape[0])),
+                           input_names=tuple(self.input_names),
+                           disturbance_names=tuple(self.disturbance_names),
+                           output_names=tuple(self.output_names))
+
     def shapes(self) -> dict:
         """Expected shape of each array from ``order``, channel counts and ``T``."""
         r, n = self.order, self.T.shape[1] if np.ndim(self.T) == 2 else -1
