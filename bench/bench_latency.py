@@ -21,7 +21,7 @@ GOAL_P99_MS = 2.0
 def latencies_ms(bag_dir) -> np.ndarray:
     from rosbags.typesys import Stores, get_typestore
 
-    from evshield import contract
+    from evshield_base import contract
     from evshield.recorder_core import iter_raw
 
     ts = get_typestore(Stores.ROS2_JAZZY)

@@ -8,13 +8,10 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>evshield_base</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-jsonschema</exec_depend>
-  <exec_depend>ocpp</exec_depend>
-  <exec_depend>evshield</exec_depend>
+  <exec_depend>python3-ocpp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

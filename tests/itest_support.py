@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("evshield", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
+PACKAGES = ("evshield", "evshield_base", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
             "cms_ocpp_bridge", "attacker_node")
 GAIN_FILE = Path(os.environ.get("EVSHIELD_TEST_GAIN_FILE") or
                  REPO / "offline_synthesis" / "offline_synthesis" / "gains" / "mixed_robust")
@@ -112,20 +112,20 @@ class Bag:
 
     def pmu(self):
         """(seq, t_s, f_hz (T, g)) of the PMU frames, sorted by seq."""
-        from evshield import contract
+        from evshield_base import contract
         frames = sorted((contract.unpack_pmu(m, names=False)
                          for m in self.messages.get(contract.PMU.name, [])), key=lambda f: f.seq)
         return (np.array([f.seq for f in frames]), np.array([f.stamp_ns for f in frames]) / 1e9,
                 np.vstack([f.f_hz for f in frames]) if frames else np.zeros((0, 0)))
 
     def commands(self):
-        from evshield import contract
+        from evshield_base import contract
         return sorted((contract.unpack_ev_command(m, names=False)
                        for m in self.messages.get(contract.EV_COMMAND.name, [])),
                       key=lambda c: c.seq)
 
     def applied(self):
-        from evshield import contract
+        from evshield_base import contract
         return sorted((contract.unpack_plant_input(m, names=False)
                        for m in self.messages.get(contract.EV_APPLIED.name, [])),
                       key=lambda c: c.seq)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 from itest_support import Bag, explain, run_evshield, scenario
 
-from evshield import contract
+from evshield_base import contract
 
 
 def test_observer_killed_defender_holds_and_launcher_reports(tmp_path, domain_id, real_gains):

@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from evshield import contract
+from evshield_base import contract
 from evshield.launcher import NodeSpec, ProcessGroup, ShmJanitor, ros_env
 
 

@@ -10,7 +10,7 @@ import time
 import numpy as np
 from itest_support import explain, subprocess_env
 
-from evshield import contract
+from evshield_base import contract
 
 
 def test_evaluate_with_the_recorded_controller_reproduces_its_commands(static_run, real_gains,

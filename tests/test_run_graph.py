@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from itest_support import Bag, explain, run_evshield, scenario
 
-from evshield import contract
+from evshield_base import contract
 
 DELAYS = [("fixed", 0.0), ("fixed", 4.0), ("fixed", 10.0), ("gaussian", 4.0), ("gaussian", 10.0)]
 

@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from evshield.contract import ATTACK_BUSES, FRAME_PERIOD_S, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
+from evshield_base.contract import ATTACK_BUSES, FRAME_PERIOD_S, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
 
 from .dynamic import attack_step, design_dynamic_attack, design_frequency_feedback_attack
 from .recon import chirp_mw, estimate_response, square_wave_mw

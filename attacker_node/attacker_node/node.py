@@ -16,10 +16,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np
-from evshield import contract as ct
+from evshield_base import contract as ct
 from rclpy.node import Node
 
-from evshield import rosnode as ru
+from evshield_base import rosnode as ru
 from .core import PARAMS, strategy_from_params
 from .dynamic import estimator_attack_bound
 
@@ -54,6 +54,7 @@ class AttackerNode(Node):
         n_modes = d("n_modes", PARAMS["n_modes"], "dynamic_estimator: number of targeted modes")
         kick_s = d("kick_s", PARAMS["kick_s"], "dynamic*: duration of the opening kick, s")
         kick_fraction = d("kick_fraction", PARAMS["kick_fraction"], "dynamic*: opening kick, fraction of the budget")
+        diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
         self.drop_answer_seq = d("drop_answer_seq", -1, "test hook: the first answer to this frame "
                                                         "is lost (-1 off)")
         self.core = strategy_from_params(dict(
@@ -79,8 +80,12 @@ class AttackerNode(Node):
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
         self.answer = ru.FrameAnswer(ru.publisher(self, ct.ATTACK))
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
         self._msg = ct.msg_class(ct.ATTACK)()
+        self._stamp_ns = 0
+        self.unreadable_frames = self.answers = 0
+        self.create_timer(diag_period_s, self.diag_callback, clock=ru.steady_clock())
         self.get_logger().info(f"attack {strategy} on buses {buses}")
 
         self._reported = False
@@ -90,6 +95,7 @@ class AttackerNode(Node):
         try:
             frame = ct.unpack_pmu(msg, names=False)
         except ct.ContractError as exc:
+            self.unreadable_frames += 1
             self.get_logger().warning(f"PMU frame unreadable: {exc}", throttle_duration_sec=1.0)
             return
         if self.answer.resend(frame.seq):
@@ -104,7 +110,15 @@ class AttackerNode(Node):
             self.answer.keep(frame.seq, msg)        # lost on the way; sent when the frame comes again
         else:
             self.answer.publish(frame.seq, msg)
+        self.answers += 1
+        self._stamp_ns = frame.stamp_ns
         ru.trace("att_out", frame.seq)
+
+    def diag_callback(self) -> None:
+        counters = dict(answers=self.answers, unreadable_frames=self.unreadable_frames,
+                        **ru.matched_counters(self))
+        st = ct.pack_status(self.get_name(), "ok", counters, level=1 if self.unreadable_frames else 0)
+        self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 
 
 def main(args=None) -> int:

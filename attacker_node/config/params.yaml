@@ -26,3 +26,4 @@ attacker:
     # dynamic_estimator only
     n_modes: 3
     drop_answer_seq: -1          # test hook: the first answer to this frame is lost (-1: off)
+    diag_period_s: 1.0           # wall time between /diagnostics messages, s

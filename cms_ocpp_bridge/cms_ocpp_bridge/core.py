@@ -39,7 +39,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from evshield.contract import EV_BUSES
+from evshield_base.contract import EV_BUSES
 
 
 class CmsError(ValueError):

@@ -15,10 +15,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np
-from evshield import contract as ct
+from evshield_base import contract as ct
 from rclpy.node import Node
 
-from evshield import rosnode as ru
+from evshield_base import rosnode as ru
 from .core import CmsBridge, CmsConfig, CmsError, ClusterQuantizer, default_clusters
 
 
@@ -86,7 +86,8 @@ class CmsBridgeNode(Node):
 
     def diag_callback(self) -> None:
         c = self.core.counters
-        st = ct.pack_status(self.get_name(), "ok", dict(vars(c), clusters=self.core.n_clusters),
+        st = ct.pack_status(self.get_name(), "ok", dict(vars(c), clusters=self.core.n_clusters,
+                                                   **ru.matched_counters(self)),
                             level=1 if c.rejected else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

@@ -7,7 +7,7 @@ Inputs, joined by frame ``seq``:
 
 * PMU frame k: the measured frequency deviations, used for the engagement
   threshold (the raw measurement, independent of the observer) and for the
-  bad-input checks of :func:`evshield.contract.check_pmu`;
+  bad-input checks of :func:`evshield_base.contract.check_pmu`;
 * state estimate k from the observer.
 
 Output: exactly one command per PMU frame, never NaN.
@@ -47,7 +47,7 @@ import enum
 
 import numpy as np
 
-from evshield.contract import (CMD_ENGAGED, CMD_HOLD, CMD_RAMP, CMD_SATURATED, F_MAX_HZ, F_MIN_HZ,
+from evshield_base.contract import (CMD_ENGAGED, CMD_HOLD, CMD_RAMP, CMD_SATURATED, F_MAX_HZ, F_MIN_HZ,
                                NOMINAL_FREQ_HZ, check_pmu)
 
 

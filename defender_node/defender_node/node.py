@@ -15,10 +15,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np
-from evshield import contract as ct
+from evshield_base import contract as ct
 from rclpy.node import Node
 
-from evshield import rosnode as ru
+from evshield_base import rosnode as ru
 from .core import Defender, DefenderConfig, DefenderError
 from offline_synthesis.gainfile import load_gain_file
 
@@ -126,7 +126,8 @@ class DefenderNode(Node):
     def diag_callback(self) -> None:
         c = self.core.counters
         level = 2 if self.core.disarm_reason else 1 if (c.bad_frames or c.stale_answers) else 0
-        counters = dict(vars(c), mode=self.core.mode.value, disarmed=self.core.disarm_reason or "no")
+        counters = dict(vars(c), mode=self.core.mode.value, disarmed=self.core.disarm_reason or "no",
+                        **ru.matched_counters(self))
         st = ct.pack_status(self.get_name(), self.core.mode.value, counters, level=level)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from evshield import contract as ct
+from evshield_base import contract as ct
 from defender_node.core import Defender, DefenderConfig, DefenderError, Mode
 
 N_EV, R = 3, 2

@@ -1,10 +1,10 @@
-"""EV-Shield tooling around the ROS 2 nodes.
+"""EV-Shield tooling around the ROS 2 nodes (the top layer: it imports the nodes' cores).
+
+The topic contract and the node helpers are in :mod:`evshield_base` (the layer below the nodes).
 
 Modules
 -------
-contract       topic names, types, QoS, units, channel order, pack/unpack (shared by every node)
 cli            the ``evshield`` command (sub-commands in ``cmd_<name>``: run, replay, bag, ...)
-rosnode        shared rclpy helpers of the node packages
 scenario       scenario YAML schema, validation, per-node parameter files
 launcher       node processes: start, logs, failure detection, ordered shutdown, shm cleanup
 session        one run: scenario -> parameter files -> processes -> bag -> metrics, PNG

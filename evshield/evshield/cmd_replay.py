@@ -41,7 +41,7 @@ def add_parser(subparsers) -> None:
 def main(args) -> int:
     import os
 
-    from . import contract
+    from evshield_base import contract
     from .replay import DEFAULT_EXCLUDE, Republisher, evaluate, timeline
 
     bag = bag_path(args.bag)

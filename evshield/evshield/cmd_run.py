@@ -29,6 +29,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-compare", action="store_true",
                    help="skip the no-mitigation run even if the scenario asks for it")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--from-install", metavar="DIR", type=Path,
+                   help="start every node from this colcon install tree, as `ros2 run PKG EXE "
+                        "--ros-args --params-file <installed params.yaml> --params-file <run's>`")
+    p.add_argument("--params-only", metavar="DIR", type=Path,
+                   help="write every node's parameter file into DIR, print the `ros2 run` command "
+                        "of each node and how to start the run, and exit (the full-ROS way)")
     p.add_argument("--check", action="store_true", help="validate the scenario and exit")
     p.add_argument("--schema", action="store_true", help="print the scenario schema and exit")
     p.set_defaults(func=main)
@@ -65,6 +71,43 @@ def preflight(sc: scn.Scenario) -> None:
         raise ValueError(f"attack: {exc}") from None
 
 
+def check_install_tree(install_dir: Path) -> None:
+    """Every node's executable and installed parameters are in the tree (else one line)."""
+    from . import install_tree
+    from .launcher import ros_env
+
+    env = install_tree.install_env(install_dir, ros_env(0))
+    for role in install_tree.EXECUTABLES:
+        install_tree.node_argv(role, Path("params.yaml"), env)
+
+
+def write_ros2_run_kit(sc: scn.Scenario, out_dir: Path) -> int:
+    """The parameter files of the scenario's (mitigated) run, and the commands to run it with
+    ``ros2 run``, one terminal per node, on a machine with a full ROS 2 install."""
+    from .install_tree import EXECUTABLES
+    from .session import node_parameters, write_params_file
+
+    out_dir = Path(out_dir).resolve()
+    if (out_dir / "bag").exists():
+        raise ValueError(f"{out_dir / 'bag'} already exists (the recorder would refuse it)")
+    params = node_parameters(sc, out_dir / "bag")
+    env = (f"export ROS_DOMAIN_ID={sc['ros.domain_id']} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"
+           "   # in every terminal")
+    print(f"# {sc.name}: one terminal per node, after `source install/setup.bash` of ros_ws/")
+    print(env)
+    for role in ["recorder"] + [r for r in EXECUTABLES if r != "recorder"]:
+        pfile = write_params_file(out_dir / f"{role}.yaml", params[role])
+        pkg, exe = EXECUTABLES[role]
+        print(f"ros2 run {pkg} {exe} --ros-args --params-file {pfile}")
+    qos = "--qos-reliability reliable --qos-durability transient_local"
+    print("# when every node is up: start the run (the plant waits for it); it stops by itself "
+          f"at {sc['duration_s']:g} s")
+    print(f"ros2 topic pub --once -w 1 {qos} /evshield/run_control std_msgs/msg/String "
+          "\"{data: start}\"")
+    print(f"# the bag: {out_dir / 'bag'}; results: evshield replay {out_dir / 'bag'} --evaluate GAIN")
+    return 0
+
+
 def main(args) -> int:
     if args.schema:
         print(scn.schema_markdown())
@@ -73,6 +116,10 @@ def main(args) -> int:
         raise ValueError("a scenario file is required (see --schema)")
     sc = _overrides(args, scn.load(args.scenario))
     preflight(sc)
+    if args.from_install is not None:
+        check_install_tree(args.from_install)
+    if args.params_only is not None:
+        return write_ros2_run_kit(sc, args.params_only)
     if args.check:
         print(f"{args.scenario}: valid ({sc.name}, {sc['plant.type']} plant, "
               f"{sc['attack.type']} attack, {sc['duration_s']:g} s)")
@@ -90,13 +137,15 @@ def main(args) -> int:
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(sc.to_nested(), sort_keys=False),
                                            encoding="utf-8")
     print(f"evshield run: {sc.name} -> {run_dir}", file=sys.stderr)
-    out = run_once(sc, run_dir, label=sc.name, progress=not args.quiet)
+    out = run_once(sc, run_dir, label=sc.name, progress=not args.quiet,
+                   from_install=args.from_install)
     base = None
     if sc["compare_no_mitigation"] and out.ok:
         base_dir = run_dir / "no_mitigation"
         base_dir.mkdir(exist_ok=True)
         base = run_once(sc, base_dir, label=f"{sc.name} (no mitigation)",
-                        defender_enabled=False, progress=not args.quiet)
+                        defender_enabled=False, progress=not args.quiet,
+                        from_install=args.from_install)
 
     if out.error == "interrupted" or (base is not None and base.error == "interrupted"):
         print(f"evshield run: interrupted; the nodes were stopped, partial run in {run_dir}",

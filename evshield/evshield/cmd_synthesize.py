@@ -122,7 +122,7 @@ def main(args) -> int:
     from offline_synthesis.pipeline import design_controller
     from offline_synthesis.tune import DEFAULT_WEIGHTS, format_table, tune
 
-    from .contract import EV_FLEET_MW
+    from evshield_base.contract import EV_FLEET_MW
 
     if args.order < 1:
         raise ValueError(f"--order must be positive, got {args.order}")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import contract
+from evshield_base import contract
 
 
 class MetricsError(ValueError):

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .recorder_core import BagWriter, qos_profile_dict
-from .rosnode import make_executor, spin_until_shutdown
+from evshield_base.rosnode import make_executor, spin_until_shutdown
 
 NODE_NAME = "evshield_recorder"
 

@@ -4,7 +4,11 @@ It joins the run's domain (localhost discovery only) with its own rclpy
 context, so several runs can follow each other in one process.  It
 
 * counts publishers and subscribers of every topic of the run's graph until
-  each reaches the expected number (:meth:`RunGraph.wait_ready`) -- no sleeps;
+  each reaches the expected number, and every writer reports (on
+  ``/diagnostics``) that it has matched that many subscriptions itself
+  (:meth:`RunGraph.wait_ready`) -- no sleeps.  Discovery seen from a third
+  participant is not enough: a writer delivers only to readers *it* has
+  matched, and at start-up that can lag by a few hundred ms;
 * latches ``start`` / ``stop`` on ``/evshield/run_control``;
 * follows ``/evshield/run_status`` (plant state, sim time, missed deadlines;
   optionally ``/clock`` too, for finer progress).
@@ -16,7 +20,7 @@ import os
 import time
 from typing import Callable
 
-from . import contract
+from evshield_base import contract
 
 
 class GraphTimeout(RuntimeError):
@@ -57,6 +61,7 @@ class RunGraph:
         self.state = ""              # last run_status message (waiting|running|finished|failed)
         self.level = 0
         self.counters: dict[str, str] = {}
+        self.matched: dict[str, dict[str, int]] = {}   # node -> {topic: matched subscriptions}
         self.control_pub = self.node.create_publisher(
             contract.msg_class(contract.RUN_CONTROL), contract.RUN_CONTROL.name,
             contract.qos_profile(contract.RUN_CONTROL))
@@ -70,10 +75,23 @@ class RunGraph:
         self.node.create_subscription(
             contract.msg_class(contract.RUN_STATUS), contract.RUN_STATUS.name,
             self.status_callback, contract.qos_profile(contract.RUN_STATUS))
+        self.node.create_subscription(
+            contract.msg_class(contract.DIAGNOSTICS), contract.DIAGNOSTICS.name,
+            self.diagnostics_callback, contract.qos_profile(contract.DIAGNOSTICS))
 
     # -- callbacks -------------------------------------------------------------
     def clock_callback(self, msg) -> None:
         self.sim_ns = max(self.sim_ns, contract.unpack_clock(msg))
+
+    def diagnostics_callback(self, msg) -> None:
+        from evshield_base.rosnode import MATCHED_KEY
+
+        for st in msg.status:
+            name, _, _, values = contract.unpack_status(st)
+            matched = {k[len(MATCHED_KEY):]: int(v) for k, v in values.items()
+                       if k.startswith(MATCHED_KEY) and v.isdigit()}
+            if matched:
+                self.matched[name] = matched
 
     def status_callback(self, msg) -> None:
         _, self.state, self.level, self.counters = contract.unpack_status(msg)
@@ -102,10 +120,17 @@ class RunGraph:
         out = []
         for topic, (npub, nsub) in expected.items():
             pub, sub = self.counts(topic)
+            pubs, subs = self.endpoint_nodes(topic)
             if pub < npub or sub < nsub:
-                pubs, subs = self.endpoint_nodes(topic)
                 out.append(f"{topic}: {pub}/{npub} publishers {sorted(set(pubs))}, "
                            f"{sub}/{nsub} subscribers {sorted(set(subs))}")
+                continue
+            for writer in sorted(set(pubs)):
+                n = (self.control_pub.get_subscription_count() if writer == self.node.get_name()
+                     else self.matched.get(writer, {}).get(topic))
+                if n is None or n < nsub:
+                    out.append(f"{topic}: publisher {writer} has matched "
+                               f"{'?' if n is None else n}/{nsub} subscribers itself")
         return out
 
     def wait_ready(self, expected: dict[str, tuple[int, int]], timeout_s: float,
@@ -162,9 +187,26 @@ class RunGraph:
     def send(self, command: str) -> None:
         self.control_pub.publish(contract.pack_run_control(command))
 
-    def close(self) -> None:
-        try:
-            self.executor.shutdown(timeout_sec=1.0)
-            self.node.destroy_node()
-        finally:
-            self._rclpy.try_shutdown(context=self.context)
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Leave the domain.  Fast DDS has been seen (once, after a run whose nodes had all
+        exited) to block for good inside the run-control writer's deletion; the participant
+        is therefore torn down in a daemon thread, and a teardown that does not finish in
+        ``timeout_s`` is abandoned with a warning so that the next run (and the results)
+        still come."""
+        import sys
+        import threading
+
+        def teardown():
+            try:
+                self.executor.shutdown(timeout_sec=1.0)
+                self.node.destroy_node()
+            finally:
+                self._rclpy.try_shutdown(context=self.context)
+
+        t = threading.Thread(target=teardown, name="rungraph-close", daemon=True)
+        t.start()
+        t.join(timeout_s)
+        if t.is_alive():
+            print(f"evshield: warning: the launcher's ROS participant did not shut down within "
+                  f"{timeout_s:g} s (Fast DDS writer deletion blocked); continuing without it",
+                  file=sys.stderr)

@@ -152,7 +152,7 @@ def _str(pattern: str | None = None):
 
 
 def _buses(key: str, v: Any):
-    from . import contract
+    from evshield_base import contract
     if not isinstance(v, list) or not v or not all(isinstance(b, int) and not isinstance(b, bool)
                                                    for b in v):
         raise ScenarioError(f"{key}: expected a non-empty list of bus numbers, got {v!r}")

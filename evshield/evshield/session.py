@@ -33,7 +33,8 @@ from typing import Callable
 
 import yaml
 
-from . import contract
+from evshield_base import contract
+from . import install_tree
 from .launcher import LaunchError, NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
 from .scenario import Scenario
 
@@ -300,25 +301,37 @@ def cpu_seconds(group: ProcessGroup) -> dict[str, float]:
 
 def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enabled: bool = True,
              progress: bool = True, python: str = sys.executable,
-             on_tick: Callable[["RunGraph", ProcessGroup], None] | None = None) -> RunOutcome:
+             on_tick: Callable[["RunGraph", ProcessGroup], None] | None = None,
+             from_install: Path | None = None) -> RunOutcome:
     """Run the scenario's graph once into ``run_dir``; never raises for a node failure.
 
     The returned :class:`RunOutcome` says whether the run reached its end.
     ``on_tick`` is called on every loop turn (tests and fault hooks).
+    ``from_install``: a colcon install tree; every node is then started as
+    ``ros2 run`` starts it (:mod:`evshield.install_tree`) instead of by module
+    name from the interpreter's packages.
+
+    Raises
+    ------
+    InstallTreeError
+        ``from_install`` is not a usable install tree (before anything starts).
     """
     from .rungraph import GraphTimeout, RunGraph
 
     run_dir = Path(run_dir)
     bag_dir = run_dir / "bag"
     params = node_parameters(sc, bag_dir.resolve(), defender_enabled)
+    env = ros_env(sc["ros.domain_id"])
+    if from_install is not None:
+        env = install_tree.install_env(from_install, env)
     specs = []
     order = ["recorder"] + [r for r in NODE_MODULES if r != "recorder"]
     for role in order:
-        pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role])
-        specs.append(NodeSpec(role, [python, "-m", "evshield.noderun", NODE_MODULES[role],
-                                     "--ros-args", "--params-file", str(pfile.resolve())],
-                              ros_node=ROS_NODE_NAMES[role]))
-    env = ros_env(sc["ros.domain_id"])
+        pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role]).resolve()
+        argv = (install_tree.node_argv(role, pfile, env) if from_install is not None else
+                [python, "-m", "evshield.noderun", NODE_MODULES[role],
+                 "--ros-args", "--params-file", str(pfile)])
+        specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role]))
     janitor = ShmJanitor(domain_id=sc["ros.domain_id"])
     janitor.snapshot()
     group = ProcessGroup(specs, run_dir / "logs", env)
@@ -414,6 +427,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
         "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
+        "argv": {n.name: n.spec.argv for n in group},
+        "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
         "killed_on_purpose": killed_on_purpose, "fault": fault, "domain_id": sc["ros.domain_id"],
         "defender_enabled": defender_enabled}, indent=2) + "\n", encoding="utf-8")
     return outcome

@@ -23,7 +23,7 @@ import numpy as np
 from . import scenario as scn
 
 #: EV buses and the default per-bus capacity come from the topic contract.
-from .contract import EV_BUSES, default_ev_capacity_mw
+from evshield_base.contract import EV_BUSES, default_ev_capacity_mw
 
 ATTACK4_BUSES = [3, 4, 18, 39]
 ATTACK4_LOADS_MW = [322.0, 500.0, 158.0, 1104.0]

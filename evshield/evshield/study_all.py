@@ -399,7 +399,7 @@ def fleet_markdown(profile, res, out_dir: Path) -> str:
     from offline_synthesis import fleet
 
     from . import plots
-    from .contract import bus_loads_mw
+    from evshield_base.contract import bus_loads_mw
 
     if profile is None:
         return "Not run.\n"
@@ -432,7 +432,7 @@ PAPER_EV = {1: "0.4 kWh lost in total (2 miles); about double the cost of attack
 def ev_impact_markdown(res, base: dict) -> str:
     from . import metrics as mt
     from . import scenario as scn
-    from .contract import default_ev_capacity_mw
+    from evshield_base.contract import default_ev_capacity_mw
 
     lines = ["| row | EVs used | engaged s | energy lost kWh/EV | charging missed kWh/EV | "
              "range lost miles | cost/EV 24 kW | cost/EV 50 kW | utility total CAD (24 / 50 kW) | paper |",

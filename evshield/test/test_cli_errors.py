@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def evshield(*args, cwd=None):
     env = dict(os.environ)
-    paths = [str(REPO / p) for p in ("evshield", "offline_synthesis", "attacker_node",
+    paths = [str(REPO / p) for p in ("evshield", "evshield_base", "offline_synthesis", "attacker_node",
                                      "observer_node", "defender_node")]
     env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
     return subprocess.run([sys.executable, "-m", "evshield.cli", *args], capture_output=True,
@@ -51,8 +51,19 @@ def test_bag_recover_and_info_on_nonsense(tmp_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr
 
 
+def test_replay_or_info_of_a_folder_that_is_not_a_bag(tmp_path):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "notes.txt").write_text("hello")
+    for args in (("replay", str(tmp_path / "empty")), ("replay", str(tmp_path / "notes.txt")),
+                 ("bag", "info", str(tmp_path / "empty"))):
+        p = evshield(*args)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and "is not a bag" in lines[0], p.stderr
+
+
 def test_replay_bad_rate_and_missing_gain_file(tmp_path):
     (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
     p = evshield("replay", str(tmp_path / "bag"), "--evaluate", str(tmp_path / "none"))
     assert p.returncode == 2 and "gain file" in p.stderr and "Traceback" not in p.stderr
     p = evshield("replay", str(tmp_path / "bag"), "--rate", "0")

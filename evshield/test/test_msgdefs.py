@@ -4,7 +4,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
 
-from evshield import contract
+from evshield_base import contract
 from evshield.msgdefs import (MessageDefinitionError, dependencies, field_types,
                               message_definition, normalize_type)
 

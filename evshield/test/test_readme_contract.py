@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from evshield.contract import contract_markdown
+from evshield_base.contract import contract_markdown
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 

@@ -10,7 +10,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from evshield import contract
+from evshield_base import contract
 from evshield.recorder_core import (BagError, BagWriter, iter_raw, qos_profile_dict,
                                     recover_bag)
 

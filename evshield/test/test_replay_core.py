@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from evshield import contract
+from evshield_base import contract
 from evshield.recorder_core import BagWriter
 from evshield.replay import ReplayError, build_cores, evaluate, schedule, timeline
 

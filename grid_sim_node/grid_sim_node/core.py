@@ -33,7 +33,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from evshield.contract import (ATTACK_BUSES, EV_BUSES, NOMINAL_FREQ_HZ, NS_PER_S,
+from evshield_base.contract import (ATTACK_BUSES, EV_BUSES, NOMINAL_FREQ_HZ, NS_PER_S,
                                STAT_PMU_ERROR, PlantInput, s_to_ns)
 
 

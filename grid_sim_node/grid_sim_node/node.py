@@ -1,7 +1,7 @@
 """grid_sim node: steps the plant, publishes /clock and PMU frames, applies EV and attack inputs.
 
 Thin shell over :mod:`grid_sim_node.core`; the lock-step protocol and the run
-start/end are described in :mod:`evshield.contract`.
+start/end are described in :mod:`evshield_base.contract`.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import time
 
-from evshield import contract as ct
+from evshield_base import contract as ct
 from rclpy.node import Node
 
-from evshield import rosnode as ru
+from evshield_base import rosnode as ru
 from .core import AndesPlant, GridSimConfig, GridSimCore, GridSimError, LinearPlant
 
 PLANTS = ("andes", "linear")
@@ -182,7 +182,8 @@ class GridSimNode(Node):
             self.advance(complete=self.core.answered(self.expect_ev, self.expect_attack))
 
     def diag_callback(self) -> None:
-        counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq)
+        counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq,
+                        **ru.matched_counters(self))
         st = ct.pack_status(self.get_name(), self.state, counters,
                             level=1 if self.core.counters.missed_deadlines else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self.core.t_ns, [st]))

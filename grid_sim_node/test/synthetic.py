@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from evshield.contract import ATTACK_BUSES, EV_BUSES
+from evshield_base.contract import ATTACK_BUSES, EV_BUSES
 
 
 def make_model(n_gen: int = 10, seed: int = 1):

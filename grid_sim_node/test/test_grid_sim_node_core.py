@@ -9,7 +9,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synthetic  # noqa: E402
 
-from evshield import contract as ct  # noqa: E402
+from evshield_base import contract as ct  # noqa: E402
 from grid_sim_node.core import (GridEvent, GridSimConfig, GridSimCore, GridSimError,  # noqa: E402
                                 InputSchedule, LinearPlant, parse_event)
 from offline_synthesis.linear import c2d_zoh  # noqa: E402

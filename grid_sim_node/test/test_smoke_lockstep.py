@@ -68,7 +68,7 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from evshield import contract as ct
+    from evshield_base import contract as ct
 
     extra = extra or {}
     tmp = Path(tempfile.mkdtemp(prefix="evshield_smoke_"))

@@ -21,7 +21,7 @@ generator frequency deviations (Hz) and ``u[k]`` the defender's command for
 frame ``k`` (MW / Mvar), which arrives after estimate ``k`` is published; the
 time update is therefore done lazily when frame ``k+1`` comes in.
 
-A frame that is unusable (:func:`evshield.contract.check_pmu`: STAT invalid,
+A frame that is unusable (:func:`evshield_base.contract.check_pmu`: STAT invalid,
 sync error, NaN/inf, out of range, wrong size) gives no measurement update:
 the estimate is only propagated through it, nothing is published, and the
 rejection is counted.  Frames that skip sequence numbers are propagated
@@ -34,7 +34,7 @@ import dataclasses
 
 import numpy as np
 
-from evshield.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu
+from evshield_base.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu
 
 
 class ObserverError(ValueError):

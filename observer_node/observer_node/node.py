@@ -18,10 +18,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import time
 
-from evshield import contract as ct
+from evshield_base import contract as ct
 from rclpy.node import Node
 
-from evshield import rosnode as ru
+from evshield_base import rosnode as ru
 from .core import ObserverError, ObserverMatrices, StateObserver
 from offline_synthesis.gainfile import load_gain_file
 
@@ -122,7 +122,7 @@ class ObserverNode(Node):
     def diag_callback(self) -> None:
         c = self.core.counters
         st = ct.pack_status(self.get_name(), "ok" if not c.rejected else "rejected frames",
-                            vars(c), level=1 if c.rejected or c.missing_inputs else 0)
+                            dict(vars(c), **ru.matched_counters(self)), level=1 if c.rejected or c.missing_inputs else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._last_stamp_ns, [st]))
 
 

@@ -9,7 +9,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "grid_sim_node" / "test"))
 import synthetic  # noqa: E402
 
-from evshield import contract as ct  # noqa: E402
+from evshield_base import contract as ct  # noqa: E402
 from observer_node.core import ObserverError, ObserverMatrices, StateObserver  # noqa: E402
 from offline_synthesis.gainfile import load_gain_file  # noqa: E402
 from offline_synthesis.errors import GainFileError  # noqa: E402

@@ -139,7 +139,7 @@ def test_advance_requires_init():
 
 def test_topic_contract_uses_the_case_loads(grid):
     """The ROS side's copy of the bus loads (no ANDES import there) matches the case."""
-    contract = pytest.importorskip("evshield.contract")
+    contract = pytest.importorskip("evshield_base.contract")
     assert contract.EV_BUSES == grid.ev_buses
     np.testing.assert_allclose([contract.NE39_LOAD_MW[b] for b in grid.ev_buses], grid.load_mw)
 

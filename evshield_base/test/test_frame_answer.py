@@ -1,6 +1,6 @@
 """FrameAnswer: a node's answer to a repeated frame is the same message, sent again."""
 
-from evshield.rosnode import FrameAnswer
+from evshield_base.rosnode import FrameAnswer
 
 
 class FakePublisher:

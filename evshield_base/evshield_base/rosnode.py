@@ -93,15 +93,43 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+MATCHED_KEY = "matched "     # diagnostics key prefix: "matched /evshield/pmu" -> subscribers
+
+
 def publisher(node: Node, topic):
-    """A publisher for a :class:`evshield.contract.Topic`: its type, name and QoS."""
+    """A publisher for a :class:`evshield_base.contract.Topic`: its type, name and QoS.
+
+    When the set of subscriptions it is matched with changes, the node's
+    ``diag_callback`` (if it has one) runs at once, so the launcher learns the
+    writer-side match counts (:func:`matched_counters`) without waiting a
+    diagnostics period.
+    """
+    from rclpy.event_handler import PublisherEventCallbacks
+
     from . import contract as ct
 
-    return node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic))
+    report = getattr(node, "diag_callback", None)
+    events = PublisherEventCallbacks(matched=lambda _info: report()) if report else None
+    return node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic),
+                                 event_callbacks=events)
+
+
+def matched_counters(node: Node) -> dict[str, int]:
+    """``{"matched <topic>": n}``: subscriptions each contract publisher of ``node`` is matched with.
+
+    This is the writer's own count (``rmw_publisher_count_matched_subscriptions``),
+    not what discovery shows a third participant: a message is delivered to a
+    reader only once the writer has matched it, so the launcher starts a run
+    only when every writer reports its expected subscribers.
+    """
+    from . import contract as ct
+
+    return {MATCHED_KEY + p.topic_name: p.get_subscription_count() for p in node.publishers
+            if p.topic_name.startswith("/evshield/") or p.topic_name == ct.CLOCK.name}
 
 
 def subscription(node: Node, topic, callback):
-    """A subscription to a :class:`evshield.contract.Topic`: its type, name and QoS."""
+    """A subscription to a :class:`evshield_base.contract.Topic`: its type, name and QoS."""
     from . import contract as ct
 
     return node.create_subscription(ct.msg_class(topic), topic.name, callback, ct.qos_profile(topic))
