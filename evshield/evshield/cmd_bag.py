@@ -31,7 +31,12 @@ def bag_path(path: str) -> Path:
     if not p.exists():
         raise FileNotFoundError(f"{p} does not exist")
     if p.is_dir() and not list(p.glob("*.mcap")) and (p / "bag").is_dir():
-        return p / "bag"
+        p = p / "bag"
+    if p.is_dir() and not list(p.glob("*.mcap")) and not (p / "metadata.yaml").exists():
+        raise ValueError(f"{path} is not a bag (no metadata.yaml or .mcap file in it, "
+                         "nor in a bag/ folder)")
+    if p.is_file() and p.suffix != ".mcap":
+        raise ValueError(f"{path} is not a bag (a bag is a folder, or an .mcap file)")
     return p
 
 
@@ -59,6 +64,8 @@ def main(args) -> int:
 
 def info(path: Path) -> int:
     from rosbags.highlevel import AnyReader
+
+    from .recorder_core import BagError, storage_info
     from rosbags.typesys import Stores, get_typestore
 
     try:
@@ -70,4 +77,14 @@ def info(path: Path) -> int:
     except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a torn bag
         raise ValueError(f"{path}: cannot read the bag ({exc}); if its recorder was killed, "
                          f"run: evshield bag recover {path}") from None
+    try:
+        st = storage_info(path)
+    except BagError as exc:
+        raise ValueError(str(exc)) from None
+    ratio = st.uncompressed_bytes / st.compressed_bytes if st.compressed_bytes else 1.0
+    print(f"storage: mcap, profile {st.profile or '-'}, {st.chunks} chunks, compression "
+          f"{'/'.join(c or 'none' for c in st.compression) or 'none'} "
+          f"({st.compressed_bytes / 1e6:.2f} MB stored for {st.uncompressed_bytes / 1e6:.2f} MB, "
+          f"{ratio:.1f}x); schemas {'/'.join(sorted(set(st.schema_encodings.values())))}, "
+          f"messages {'/'.join(sorted(set(st.message_encodings.values())))}")
     return 0

@@ -444,3 +444,62 @@ def iter_raw(bag_dir: str | Path, topics: set[str] | None = None
                 continue
             sc = schemas.get(ch.schema_id)
             yield ch.topic, sc.name if sc else "", m.log_time, m.data
+
+
+@dataclasses.dataclass
+class StorageInfo:
+    """How a bag's MCAP file is stored (what Foxglove and rosbag2 see).
+
+    Attributes
+    ----------
+    profile : str               MCAP header profile ("ros2")
+    library : str               writer library
+    compression : list of str   chunk compressions found ("zstd", "lz4", "" = none)
+    chunks : int
+    compressed_bytes, uncompressed_bytes : int   sum over the chunks
+    schema_encodings : dict     schema name -> encoding ("ros2msg")
+    message_encodings : dict    topic -> message encoding ("cdr")
+    """
+
+    profile: str
+    library: str
+    compression: list[str]
+    chunks: int
+    compressed_bytes: int
+    uncompressed_bytes: int
+    schema_encodings: dict[str, str]
+    message_encodings: dict[str, str]
+
+
+def storage_info(bag_dir: str | Path) -> StorageInfo:
+    """Profile, chunk compression and schema encodings of a bag's (first) MCAP file.
+
+    Raises
+    ------
+    BagError
+        No MCAP file, or one without a summary (run ``evshield bag recover``).
+    """
+    from mcap.reader import make_reader
+
+    bag_dir = Path(bag_dir)
+    files = sorted(bag_dir.glob("*.mcap")) if bag_dir.is_dir() else [bag_dir]
+    if not files:
+        raise BagError(f"{bag_dir}: no .mcap file (not a bag)")
+    with open(files[0], "rb") as fh:
+        try:
+            reader = make_reader(fh)
+            header = reader.get_header()
+            summary = reader.get_summary()
+        except Exception as exc:  # noqa: BLE001 - mcap raises several types for a bad file
+            raise BagError(f"{files[0]}: not a readable MCAP file ({exc})") from None
+    if summary is None:
+        raise BagError(f"{files[0]}: no MCAP summary (a killed recorder?): "
+                       f"run evshield bag recover {bag_dir}")
+    idx = summary.chunk_indexes
+    return StorageInfo(
+        profile=header.profile, library=header.library,
+        compression=sorted({c.compression for c in idx}), chunks=len(idx),
+        compressed_bytes=sum(c.compressed_size for c in idx),
+        uncompressed_bytes=sum(c.uncompressed_size for c in idx),
+        schema_encodings={s.name: s.encoding for s in summary.schemas.values()},
+        message_encodings={c.topic: c.message_encoding for c in summary.channels.values()})

@@ -28,7 +28,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 import yaml
 
-from . import contract
+from evshield_base import contract
 from .recorder_core import iter_raw
 
 #: topics not replayed by default (each run's own housekeeping)
@@ -280,6 +280,7 @@ def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: d
             "max_age_frames")
     cfg = DefenderConfig(capacity_p_mw=cap_p, capacity_q_mvar=cap_q, frame_period_s=frame_period_s,
                          threshold_hz=thr, release_hz=thr / 2 if rel < 0 else rel,
+                         always_engaged=bool(dp.get("always_engaged", False)),
                          **{k: dp[k] for k in keys if k in dp})
     mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
     return StateObserver(mats), Defender(g.K, cfg), g

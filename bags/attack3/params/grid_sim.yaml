@@ -1,0 +1,19 @@
+/**:
+  ros__parameters:
+    plant: andes
+    pss: true
+    case_path: ''
+    linear_model_path: ''
+    frame_period_s: 0.01
+    end_time_s: 30.0
+    realtime: false
+    attack_buses:
+    - 3
+    - 4
+    - 24
+    - 29
+    inject_nan_seq: -1
+    wait_for_start: true
+    min_subscribers: 4
+    exit_on_finish: true
+    status_period_s: 0.25

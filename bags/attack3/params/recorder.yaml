@@ -1,0 +1,3 @@
+/**:
+  ros__parameters:
+    output: /tmp/bagrec/attack3/bag
