@@ -13,7 +13,7 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("evshield", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
+PACKAGES = ("evshield", "evshield_base", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
             "cms_ocpp_bridge", "attacker_node")
 GAIN_FILE = REPO / "offline_synthesis" / "offline_synthesis" / "gains" / "mixed_robust"
 LINEAR_MODEL = REPO / "offline_synthesis" / "offline_synthesis" / "case" / "ieee39_linear.npz"

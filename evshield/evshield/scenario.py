@@ -217,6 +217,9 @@ FIELDS: tuple[Field, ...] = (
     Field("plant.case", "", _path, "ANDES case file ('' = packaged New England case)"),
     Field("plant.pss", True, _bool, "ANDES: PSS in service"),
     Field("plant.frame_period_s", 0.01, _num(0.001, 1.0), "PMU frame period, s"),
+    Field("plant.input_timing", "average", _choice("average", "exact"),
+          "inputs taking effect inside a frame (CMS delays): 'average' = one plant step per frame "
+          "with time-averaged inputs (fast), 'exact' = the integration split at each effect time"),
     Field("controller.gain_file", "package://offline_synthesis/gains/mixed_robust", _path,
           "gain file (offline_synthesis.gainfile)"),
     Field("controller.enabled", True, _bool, "false: the defender commands zero (no mitigation)"),

@@ -80,6 +80,7 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         "case_path": str(sc.resolve("plant.case")) if sc["plant.case"] else "",
         "linear_model_path": str(sc.resolve("plant.model")) if sc["plant.type"] == "linear" else "",
         "frame_period_s": period,
+        "input_timing": sc["plant.input_timing"],
         "end_time_s": sc["duration_s"],
         "realtime": not lockstep,
         "attack_buses": buses,

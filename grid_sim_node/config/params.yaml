@@ -14,6 +14,8 @@ grid_sim:
     ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
     attack_buses: [3, 4, 24, 29]
     effect_quantum_s: 0.001      # effect times rounded up to this sub-step, s (divides frame_period_s)
+    input_timing: average        # inside a frame: 'average' (one step per frame, inputs time-averaged;
+                                 #   error < 1e-4 of the peak) or 'exact' (split at each effect time)
     inject_nan_seq: -1           # test hook: frame whose frequencies are NaN (-1: off)
     inject_nan_invalid: false    # test hook: also flag that frame invalid in STAT
     wait_for_start: true         # wait for 'start' on /evshield/run_control

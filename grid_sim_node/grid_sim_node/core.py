@@ -267,6 +267,10 @@ def parse_event(text: str) -> GridEvent:
 # the core
 
 
+#: How inputs that take effect inside a frame are integrated (:attr:`GridSimConfig.input_timing`).
+INPUT_TIMINGS = ("exact", "average")
+
+
 @dataclasses.dataclass(frozen=True)
 class GridSimConfig:
     """Validated configuration.
@@ -276,6 +280,10 @@ class GridSimConfig:
     frame_period_s : float      PMU frame period, s
     end_time_s : float          last frame time, s
     effect_quantum_s : float    effect-time rounding (sub-step), s; divides the frame period
+    input_timing : str          'exact': the integration is split at every effect time inside a
+                                frame (one plant step per distinct time); 'average': one plant
+                                step per frame with each input at its time average over the
+                                frame (same input energy; see :meth:`GridSim.step`)
     ev_buses, attack_buses : tuple of int
     inject_nan_seq : int        frame whose frequencies are replaced by NaN (-1: never); test hook
     inject_nan_invalid : bool   also mark that frame invalid in STAT (else STAT says "good")
@@ -285,6 +293,7 @@ class GridSimConfig:
     frame_period_s: float = 0.01
     end_time_s: float = 30.0
     effect_quantum_s: float = 0.001
+    input_timing: str = "average"
     ev_buses: tuple[int, ...] = EV_BUSES
     attack_buses: tuple[int, ...] = ATTACK_BUSES
     inject_nan_seq: int = -1
@@ -299,6 +308,9 @@ class GridSimConfig:
             raise GridSimError(f"frame_period_s must be > 0, got {self.frame_period_s}")
         if not (self.end_time_s > 0 and np.isfinite(self.end_time_s)):
             raise GridSimError(f"end_time_s must be > 0, got {self.end_time_s}")
+        if self.input_timing not in INPUT_TIMINGS:
+            raise GridSimError(f"input_timing must be one of {', '.join(INPUT_TIMINGS)}, "
+                               f"got {self.input_timing!r}")
         if not self.effect_quantum_s > 0:
             raise GridSimError(f"effect_quantum_s must be > 0, got {self.effect_quantum_s}")
         period, quantum = s_to_ns(self.frame_period_s), s_to_ns(self.effect_quantum_s)
@@ -454,17 +466,34 @@ class GridSimCore:
             self.plant.apply_event(self._events.pop(0))
             self.counters.events += 1
         pts = sorted(set(self.ev.breakpoints(t0, t1)) | set(self.attack.breakpoints(t0, t1)))
+        averaged = bool(pts) and self.config.input_timing == "average"
         t = t0
-        for tb in pts + [t1]:
-            ch = self.ev.apply_until(t) + self.attack.apply_until(t)
-            if ch:
-                self.plant.set_inputs(self.ev.current, self.attack.current)
-            self.plant.advance(tb)
+        if averaged:
+            # one plant step: each channel at its time average over the frame, i.e. the same
+            # input energy (MW s) as the exact piecewise-constant input.  The state error
+            # after the frame is at most |A B| |du| T^2 / 8 per switching channel (T the frame
+            # period) and does not accumulate: test_input_timing bounds it against 'exact'.
+            ev_mws, att_mws = np.zeros(self.ev.n), np.zeros(self.attack.n)
+            for tb in pts + [t1]:
+                self.ev.apply_until(t)
+                self.attack.apply_until(t)
+                ev_mws += self.ev.current * (tb - t)
+                att_mws += self.attack.current * (tb - t)
+                t = tb
+            self.plant.set_inputs(ev_mws / self.period_ns, att_mws / self.period_ns)
+            self.plant.advance(t1)
             self.counters.steps += 1
-            t = tb
+        else:
+            for tb in pts + [t1]:
+                ch = self.ev.apply_until(t) + self.attack.apply_until(t)
+                if ch:
+                    self.plant.set_inputs(self.ev.current, self.attack.current)
+                self.plant.advance(tb)
+                self.counters.steps += 1
+                t = tb
         self.seq += 1
         self._ev_answered = False
         self._attack_answered = False
         # inputs due exactly at the new frame time are in force for it
-        if self.ev.apply_until(t1) + self.attack.apply_until(t1):
+        if self.ev.apply_until(t1) + self.attack.apply_until(t1) or averaged:
             self.plant.set_inputs(self.ev.current, self.attack.current)

@@ -45,6 +45,9 @@ class GridSimNode(Node):
         ev_buses = d("ev_buses", list(ct.EV_BUSES), "EV load buses (P, Q channel order)")
         attack_buses = d("attack_buses", list(ct.ATTACK_BUSES), "attack load buses")
         quantum_s = d("effect_quantum_s", 0.001, "effect times are rounded up to this sub-step, s")
+        input_timing = d("input_timing", "average", "inputs taking effect inside a frame: 'exact' "
+                         "(split the integration at each effect time) or 'average' (one step, "
+                         "time-averaged inputs)")
         inject_nan_seq = d("inject_nan_seq", -1, "test hook: frame whose frequencies are NaN (-1 off)")
         inject_nan_invalid = d("inject_nan_invalid", False, "test hook: also flag that frame invalid in STAT")
         events = d("events", [""], "topology events, e.g. 'trip_line 4 5 at 10.0', "
@@ -68,7 +71,8 @@ class GridSimNode(Node):
             raise GridSimError("min_subscribers must be >= 0")
         self.deadline_s = deadline_s
         config = GridSimConfig(frame_period_s=frame_period_s, end_time_s=end_time_s,
-                               effect_quantum_s=quantum_s, ev_buses=tuple(ev_buses),
+                               effect_quantum_s=quantum_s, input_timing=input_timing,
+                               ev_buses=tuple(ev_buses),
                                attack_buses=tuple(attack_buses), inject_nan_seq=inject_nan_seq,
                                inject_nan_invalid=inject_nan_invalid,
                                events=tuple(e for e in events if e.strip()))

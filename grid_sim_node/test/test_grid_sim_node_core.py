@@ -47,8 +47,9 @@ def test_linear_plant_matches_exact_zoh(model):
 
 
 def test_delayed_input_splits_the_interval(model):
-    """An input taking effect 3 ms into the frame = 3 ms of old input, then 7 ms of new."""
-    core = make_core(model)
+    """input_timing 'exact': an input taking effect 3 ms into the frame = 3 ms of old input,
+    then 7 ms of new."""
+    core = make_core(model, input_timing="exact")
     u = np.full(model.n_inputs, 100.0)
     answer(core, u, delay_ns=3 * MS)
     core.step()
