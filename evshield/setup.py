@@ -12,9 +12,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/layouts", glob("layouts/*.json")),
     ],
     install_requires=["setuptools", "numpy", "pyyaml", "matplotlib", "rosbags", "mcap",
-                      "mcap-ros2-support"],
+                      "mcap-ros2-support", "foxglove-sdk"],
     zip_safe=True,
     maintainer="EV-Shield team",
     maintainer_email="evshield@example.org",
@@ -24,6 +25,7 @@ setup(
         "console_scripts": [
             "evshield = evshield.cli:main",
             "evshield_recorder = evshield.recorder:main",
+            "evshield_live = evshield.live:main",
         ],
     },
 )

@@ -35,6 +35,8 @@ def add_parser(subparsers) -> None:
                    help="--evaluate: u fed to the observer (default: the recorded commands)")
     p.add_argument("--json", metavar="FILE", help="--evaluate: also write the figures as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    from .live import add_live_arguments
+    add_live_arguments(p)
     p.set_defaults(func=main)
 
 
@@ -45,6 +47,8 @@ def main(args) -> int:
     from .replay import DEFAULT_EXCLUDE, Republisher, evaluate, timeline
 
     bag = bag_path(args.bag)
+    if args.evaluate and args.live:
+        raise ValueError("--live serves a republished replay; it does not go with --evaluate")
     if args.evaluate:
         from .scenario import gain_file_exists
         from pathlib import Path
@@ -71,7 +75,23 @@ def main(args) -> int:
     entries = timeline(bag, args.topics, exclude)
     if not entries:
         raise ValueError(f"{bag}: nothing to replay with these topics")
-    rep = Republisher(domain, entries)
+    live = None
+    if args.live:
+        import tempfile
+        from pathlib import Path
+
+        from .live import check_live_arguments, start_live_process
+        check_live_arguments(args)
+        log_dir = Path(tempfile.mkdtemp(prefix="evshield-live-"))
+        live = start_live_process(args.port, domain, log_dir)
+        print(f"evshield replay: live view on ws://127.0.0.1:{args.port} (log "
+              f"{log_dir / 'live.log'})", file=sys.stderr)
+    try:
+        rep = Republisher(domain, entries)
+    except BaseException:
+        if live is not None:
+            live.shutdown()
+        raise
     try:
         if args.wait_subscribers:
             rep.wait_subscribers(contract.PMU.name, args.wait_subscribers, args.wait_timeout)
@@ -90,4 +110,6 @@ def main(args) -> int:
               f"in ROS domain {domain} at rate {args.rate:g}")
     finally:
         rep.close()
+        if live is not None:
+            live.shutdown()
     return 0

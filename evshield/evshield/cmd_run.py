@@ -29,6 +29,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-compare", action="store_true",
                    help="skip the no-mitigation run even if the scenario asks for it")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    from .live import add_live_arguments
+    add_live_arguments(p)
     p.add_argument("--from-install", metavar="DIR", type=Path,
                    help="start every node from this colcon install tree, as `ros2 run PKG EXE "
                         "--ros-args --params-file <installed params.yaml> --params-file <run's>`")
@@ -124,6 +126,9 @@ def main(args) -> int:
         print(f"{args.scenario}: valid ({sc.name}, {sc['plant.type']} plant, "
               f"{sc['attack.type']} attack, {sc['duration_s']:g} s)")
         return 0
+    from .live import check_live_arguments
+    check_live_arguments(args)          # --live: the port must be free (one line, exit 2)
+    live_port = args.port if args.live else None
 
     from . import metrics as mt
     from .session import new_run_dir, run_once
@@ -137,15 +142,18 @@ def main(args) -> int:
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(sc.to_nested(), sort_keys=False),
                                            encoding="utf-8")
     print(f"evshield run: {sc.name} -> {run_dir}", file=sys.stderr)
+    if live_port is not None:
+        print(f"evshield run: live view on ws://127.0.0.1:{live_port} (Foxglove: open a "
+              "connection; layout evshield/layouts/evshield.foxglove.json)", file=sys.stderr)
     out = run_once(sc, run_dir, label=sc.name, progress=not args.quiet,
-                   from_install=args.from_install)
+                   from_install=args.from_install, live_port=live_port)
     base = None
     if sc["compare_no_mitigation"] and out.ok:
         base_dir = run_dir / "no_mitigation"
         base_dir.mkdir(exist_ok=True)
         base = run_once(sc, base_dir, label=f"{sc.name} (no mitigation)",
                         defender_enabled=False, progress=not args.quiet,
-                        from_install=args.from_install)
+                        from_install=args.from_install, live_port=live_port)
 
     if out.error == "interrupted" or (base is not None and base.error == "interrupted"):
         print(f"evshield run: interrupted; the nodes were stopped, partial run in {run_dir}",

@@ -303,7 +303,7 @@ def cpu_seconds(group: ProcessGroup) -> dict[str, float]:
 def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enabled: bool = True,
              progress: bool = True, python: str = sys.executable,
              on_tick: Callable[["RunGraph", ProcessGroup], None] | None = None,
-             from_install: Path | None = None) -> RunOutcome:
+             from_install: Path | None = None, live_port: int | None = None) -> RunOutcome:
     """Run the scenario's graph once into ``run_dir``; never raises for a node failure.
 
     The returned :class:`RunOutcome` says whether the run reached its end.
@@ -333,6 +333,9 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                 [python, "-m", "evshield.noderun", NODE_MODULES[role],
                  "--ros-args", "--params-file", str(pfile)])
         specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role]))
+    if live_port is not None:               # the Foxglove view (evshield.live), logs/live.log
+        from .live import live_node_spec
+        specs.append(live_node_spec(live_port, python=python))
     janitor = ShmJanitor(domain_id=sc["ros.domain_id"])
     janitor.snapshot()
     group = ProcessGroup(specs, run_dir / "logs", env)
