@@ -130,3 +130,54 @@ class Bag:
                        for m in self.messages.get(contract.EV_APPLIED.name, [])),
                       key=lambda c: c.seq)
 
+
+
+def replay_and_listen(bag, domain_id: int, rate: float, expected: int, timeout_s: float = 120.0
+                      ) -> tuple[subprocess.CompletedProcess, list[tuple[float, int]]]:
+    """``evshield replay BAG --rate R`` of /clock and the PMU frames, heard by a listener node
+    in this process; returns (the replay's process result, [(arrival monotonic s, seq)]).
+
+    The listener uses the contract's QoS with a deep reader history: it spins in Python at
+    several times real time, and with depth 10 a momentary stall of its executor dropped
+    frames (seen in CI).  It waits for ``expected`` frames (at most 1 s) after the replay ends.
+    """
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from evshield_base import contract
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("replay_listener", context=ctx)
+    got: list[tuple[float, int]] = []
+    qos = contract.qos_profile(contract.PMU)
+    qos.depth = max(2000, 2 * expected)
+    node.create_subscription(contract.msg_class(contract.PMU), contract.PMU.name,
+                             lambda m: got.append((time.monotonic(),
+                                                   contract.unpack_pmu(m, names=False).seq)), qos)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    rep = subprocess.Popen([sys.executable, "-m", "evshield.cli", "replay", str(bag),
+                            "--domain-id", str(domain_id), "--rate", str(rate),
+                            "--topics", contract.CLOCK.name, contract.PMU.name,
+                            "--wait-subscribers", "1", "--quiet"],
+                           env=subprocess_env(domain_id), stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while rep.poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end and len(got) < expected:
+            ex.spin_once(timeout_sec=0.05)
+        out, err = rep.communicate(timeout=10)
+    finally:
+        if rep.poll() is None:
+            rep.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return subprocess.CompletedProcess(rep.args, rep.returncode, out, err), got

@@ -7,12 +7,11 @@ import json
 import re
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 import yaml
-from itest_support import REPO, Bag, explain, subprocess_env
+from itest_support import REPO, Bag, explain, replay_and_listen, subprocess_env
 
 from evshield.recorder_core import storage_info
 from evshield_base import contract
@@ -63,46 +62,13 @@ def test_evaluate_on_a_reference_bag_reproduces_its_commands(bag, tmp_path):
     assert worst < 1e-6, f"the cores disagree with {bag.name}'s commands by {worst} MW"
 
 
-def test_replay_of_a_reference_bag_republishes_every_frame(domain_id, monkeypatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
+def test_replay_of_a_reference_bag_republishes_every_frame(domain_id):
     bag = BAGS / "attack3"
     seq_ref = Bag(bag / "bag").pmu()[0]
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("bag_replay_listener", context=ctx)
-    got: list[int] = []
-    qos = contract.qos_profile(contract.PMU)
-    qos.depth = 5000
-    node.create_subscription(contract.msg_class(contract.PMU), contract.PMU.name,
-                             lambda m: got.append(contract.unpack_pmu(m, names=False).seq), qos)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    rep = subprocess.Popen([sys.executable, "-m", "evshield.cli", "replay", str(bag),
-                            "--domain-id", str(domain_id), "--rate", "10", "--topics",
-                            contract.CLOCK.name, contract.PMU.name, "--wait-subscribers", "1",
-                            "--quiet"], env=subprocess_env(domain_id), stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while rep.poll() is None and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.05)
-        for _ in range(40):                       # the last frames still in flight
-            ex.spin_once(timeout_sec=0.05)
-        out, err = rep.communicate(timeout=30)
-    finally:
-        if rep.poll() is None:
-            rep.kill()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-    assert rep.returncode == 0, err
-    assert got == list(seq_ref), f"{len(got)} of {len(seq_ref)} frames, in order: {got[:5]}..."
+    rep, got = replay_and_listen(bag, domain_id, rate=10.0, expected=len(seq_ref))
+    assert rep.returncode == 0, rep.stderr
+    seqs = [s for _, s in got]
+    assert seqs == list(seq_ref), f"{len(seqs)} of {len(seq_ref)} frames, in order: {seqs[:5]}..."
 
 
 def test_rerun_of_the_default_scenario_matches_its_reference_bag(tmp_path, domain_id):

@@ -5,12 +5,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
-from itest_support import explain, subprocess_env
-
-from evshield_base import contract
+from itest_support import explain, replay_and_listen, subprocess_env
 
 
 def test_evaluate_with_the_recorded_controller_reproduces_its_commands(static_run, real_gains,
@@ -30,52 +27,13 @@ def test_evaluate_with_the_recorded_controller_reproduces_its_commands(static_ru
     assert "P rms MW" in ev.stdout and "engaged frames" in ev.stdout
 
 
-def test_republish_follows_the_recorded_clock(static_run, domain_id, monkeypatch):
+def test_republish_follows_the_recorded_clock(static_run, domain_id):
     proc, run_dir = static_run
     assert proc.returncode == 0, explain(proc, run_dir)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("replay_listener", context=ctx)
-    got: list[tuple[float, int]] = []
-    # the contract's QoS with a deep reader history: this listener spins in Python at 4x real
-    # time, and with depth 10 a momentary stall of its executor dropped frames (seen in CI)
-    qos = contract.qos_profile(contract.PMU)
-    qos.depth = 2000
-    node.create_subscription(contract.msg_class(contract.PMU), contract.PMU.name,
-                             lambda m: got.append((time.monotonic(),
-                                                   contract.unpack_pmu(m, names=False).seq)),
-                             qos)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
     rate = 4.0
-    rep = subprocess.Popen([sys.executable, "-m", "evshield.cli", "replay", str(run_dir),
-                            "--domain-id", str(domain_id), "--rate", str(rate),
-                            "--topics", contract.CLOCK.name, contract.PMU.name,
-                            "--wait-subscribers", "1", "--quiet"],
-                           env=subprocess_env(domain_id), stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while rep.poll() is None and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.05)
-        t_end = time.monotonic() + 1.0
-        while time.monotonic() < t_end and len(got) < 1501:
-            ex.spin_once(timeout_sec=0.05)
-        out, err = rep.communicate(timeout=10)
-    finally:
-        if rep.poll() is None:
-            rep.kill()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    assert rep.returncode == 0, err
-    assert "replayed" in out
+    rep, got = replay_and_listen(run_dir, domain_id, rate, expected=1501)
+    assert rep.returncode == 0, rep.stderr
+    assert "replayed" in rep.stdout
     seqs = [s for _, s in got]
     assert seqs == list(range(1501))
     span = got[-1][0] - got[0][0]

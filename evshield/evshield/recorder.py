@@ -24,8 +24,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .recorder_core import BagWriter, qos_profile_dict
+from evshield_base import contract as ct
+from evshield_base import rosnode as ru
 from evshield_base.rosnode import make_executor, spin_until_shutdown
+
+from .recorder_core import BagWriter, qos_profile_dict
 
 NODE_NAME = "evshield_recorder"
 
@@ -92,6 +95,8 @@ class RecorderNode(Node):
             flush_period_ns=int(gp("flush_period_s").value * 1e9),
             compression=gp("compression").value, custom={"recorder": NODE_NAME})
         self.subs = {}
+        self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        self.create_timer(1.0, self.diag_callback, clock=ru.steady_clock())
         self.create_timer(float(gp("discovery_period_s").value), self.discovery_callback)
         self.create_timer(float(gp("flush_period_s").value), self.flush_callback)
         self.discovery_callback()
@@ -127,8 +132,17 @@ class RecorderNode(Node):
                 continue
             self.subs[topic] = self.create_subscription(
                 cls, topic, self._make_callback(topic),
-                subscription_qos(offered, self.depth), raw=True)
+                subscription_qos(offered, self.depth), raw=True,
+                event_callbacks=ru.matched_events(self, "subscription"))
             self.get_logger().info(f"recording {topic} [{types[0]}]")
+
+    def diag_callback(self) -> None:
+        """Its reader-side match counts, so the launcher starts only when the bag will get
+        every message (every second, and at once when a match changes)."""
+        counters = dict(topics=len([s for s in self.subs.values() if s is not None]),
+                        **ru.matched_counters(self))
+        self.pub_diag.publish(ct.pack_diagnostics(time.time_ns(), [
+            ct.pack_status(NODE_NAME, "recording", counters)]))
 
     def _make_callback(self, topic: str):
         write = self.writer.write

@@ -62,6 +62,8 @@ class RunGraph:
         self.level = 0
         self.counters: dict[str, str] = {}
         self.matched: dict[str, dict[str, int]] = {}   # node -> {topic: matched subscriptions}
+        self.matched_pubs: dict[str, dict[str, int]] = {}  # node -> {topic: matched publishers}
+        self.reporting: set[str] = set()   # readers that must report their match (wait_ready)
         self.control_pub = self.node.create_publisher(
             contract.msg_class(contract.RUN_CONTROL), contract.RUN_CONTROL.name,
             contract.qos_profile(contract.RUN_CONTROL))
@@ -72,7 +74,7 @@ class RunGraph:
             self.node.create_subscription(
                 contract.msg_class(contract.CLOCK), contract.CLOCK.name, self.clock_callback,
                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.node.create_subscription(
+        self.status_sub = self.node.create_subscription(
             contract.msg_class(contract.RUN_STATUS), contract.RUN_STATUS.name,
             self.status_callback, contract.qos_profile(contract.RUN_STATUS))
         self.node.create_subscription(
@@ -84,14 +86,15 @@ class RunGraph:
         self.sim_ns = max(self.sim_ns, contract.unpack_clock(msg))
 
     def diagnostics_callback(self, msg) -> None:
-        from evshield_base.rosnode import MATCHED_KEY
+        from evshield_base.rosnode import MATCHED_KEY, MATCHED_PUBS_KEY
 
         for st in msg.status:
             name, _, _, values = contract.unpack_status(st)
-            matched = {k[len(MATCHED_KEY):]: int(v) for k, v in values.items()
-                       if k.startswith(MATCHED_KEY) and v.isdigit()}
-            if matched:
-                self.matched[name] = matched
+            for key, table in ((MATCHED_KEY, self.matched), (MATCHED_PUBS_KEY, self.matched_pubs)):
+                counts = {k[len(key):]: int(v) for k, v in values.items()
+                          if k.startswith(key) and v.isdigit()}
+                if counts:
+                    table[name] = counts
 
     def status_callback(self, msg) -> None:
         _, self.state, self.level, self.counters = contract.unpack_status(msg)
@@ -125,18 +128,28 @@ class RunGraph:
                 out.append(f"{topic}: {pub}/{npub} publishers {sorted(set(pubs))}, "
                            f"{sub}/{nsub} subscribers {sorted(set(subs))}")
                 continue
+            me = self.node.get_name()
             for writer in sorted(set(pubs)):
-                n = (self.control_pub.get_subscription_count() if writer == self.node.get_name()
+                n = (self.control_pub.get_subscription_count() if writer == me
                      else self.matched.get(writer, {}).get(topic))
                 if n is None or n < nsub:
                     out.append(f"{topic}: publisher {writer} has matched "
                                f"{'?' if n is None else n}/{nsub} subscribers itself")
+            for reader in sorted(set(subs) & (self.reporting | {me})):
+                n = (self.status_sub.get_publisher_count() if reader == me
+                     else self.matched_pubs.get(reader, {}).get(topic))
+                if n is None or n < npub:
+                    out.append(f"{topic}: subscriber {reader} has matched "
+                               f"{'?' if n is None else n}/{npub} publishers itself")
         return out
 
     def wait_ready(self, expected: dict[str, tuple[int, int]], timeout_s: float,
-                   check: Callable[[], None] | None = None) -> float:
+                   check: Callable[[], None] | None = None,
+                   reporting: set[str] | frozenset = frozenset()) -> float:
         """Spin until every topic has its expected endpoint counts; returns seconds waited.
 
+        Every writer of an expected topic, and every reader among ``reporting`` (the run's
+        own ROS node names), must also report its own match counts on /diagnostics.
         ``check`` is called on every turn (it raises to abort, e.g. when a
         node process died).
 
@@ -145,6 +158,7 @@ class RunGraph:
         GraphTimeout
             Listing what is still missing.
         """
+        self.reporting = set(reporting)
         t0 = time.monotonic()
         while True:
             if check:

@@ -360,7 +360,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         group.start()
         prog.note(f"started {len(specs)} processes in ROS domain {sc['ros.domain_id']} "
                   f"(logs in {run_dir / 'logs'})")
-        ready_s = graph.wait_ready(expected, sc["ros.startup_timeout_s"], check_alive)
+        ready_s = graph.wait_ready(expected, sc["ros.startup_timeout_s"], check_alive,
+                                   reporting=set(ROS_NODE_NAMES.values()))
         graph.wait_state({"waiting", "running", "finished"}, sc["ros.startup_timeout_s"],
                          check_alive)
         prog.note(f"graph connected after {ready_s:.2f} s; starting")

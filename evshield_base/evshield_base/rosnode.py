@@ -93,7 +93,8 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
-MATCHED_KEY = "matched "     # diagnostics key prefix: "matched /evshield/pmu" -> subscribers
+MATCHED_KEY = "matched "            # diagnostics key: "matched /evshield/pmu" -> subscriptions
+MATCHED_PUBS_KEY = "matched_pubs "  # diagnostics key: "matched_pubs /evshield/pmu" -> publishers
 
 
 def publisher(node: Node, topic):
@@ -104,35 +105,55 @@ def publisher(node: Node, topic):
     writer-side match counts (:func:`matched_counters`) without waiting a
     diagnostics period.
     """
-    from rclpy.event_handler import PublisherEventCallbacks
-
     from . import contract as ct
 
-    report = getattr(node, "diag_callback", None)
-    events = PublisherEventCallbacks(matched=lambda _info: report()) if report else None
     return node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic),
-                                 event_callbacks=events)
+                                 event_callbacks=matched_events(node, "publisher"))
 
 
 def matched_counters(node: Node) -> dict[str, int]:
-    """``{"matched <topic>": n}``: subscriptions each contract publisher of ``node`` is matched with.
+    """Match counts of the node's run topics (``/evshield/*``, ``/clock``), as diagnostics values:
+    ``{"matched <topic>": subscriptions its publisher has matched, "matched_pubs <topic>":
+    publishers its subscription has matched}``.
 
-    This is the writer's own count (``rmw_publisher_count_matched_subscriptions``),
-    not what discovery shows a third participant: a message is delivered to a
-    reader only once the writer has matched it, so the launcher starts a run
-    only when every writer reports its expected subscribers.
+    These are each endpoint's own counts (``rmw_publisher_count_matched_subscriptions`` and the
+    reader's twin), not what discovery shows a third participant: a reliable message passes
+    only when the writer has matched the reader *and* the reader the writer, and at start-up
+    either can lag by a few hundred ms.  The launcher starts a run only when both sides of
+    every endpoint pair report their expected counts.
     """
     from . import contract as ct
 
-    return {MATCHED_KEY + p.topic_name: p.get_subscription_count() for p in node.publishers
-            if p.topic_name.startswith("/evshield/") or p.topic_name == ct.CLOCK.name}
+    run_topic = lambda name: name.startswith("/evshield/") or name == ct.CLOCK.name  # noqa: E731
+    out = {MATCHED_KEY + p.topic_name: p.get_subscription_count() for p in node.publishers
+           if run_topic(p.topic_name)}
+    out.update({MATCHED_PUBS_KEY + s.topic_name: s.get_publisher_count()
+                for s in node.subscriptions if run_topic(s.topic_name)})
+    return out
 
 
 def subscription(node: Node, topic, callback):
-    """A subscription to a :class:`evshield_base.contract.Topic`: its type, name and QoS."""
+    """A subscription to a :class:`evshield_base.contract.Topic`: its type, name and QoS.
+
+    Like :func:`publisher`, a change of its matched publishers runs the node's
+    ``diag_callback`` at once (the reader side of :func:`matched_counters`).
+    """
     from . import contract as ct
 
-    return node.create_subscription(ct.msg_class(topic), topic.name, callback, ct.qos_profile(topic))
+    return node.create_subscription(ct.msg_class(topic), topic.name, callback, ct.qos_profile(topic),
+                                    event_callbacks=matched_events(node, "subscription"))
+
+
+def matched_events(node: Node, kind: str):
+    """Event callbacks that run ``node.diag_callback`` when the endpoint's matches change
+    (None when the node has no ``diag_callback``); ``kind`` 'publisher' or 'subscription'."""
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+
+    report = getattr(node, "diag_callback", None)
+    if report is None:
+        return None
+    cls = PublisherEventCallbacks if kind == "publisher" else SubscriptionEventCallbacks
+    return cls(matched=lambda _info: report())
 
 
 class FrameAnswer:
