@@ -101,6 +101,7 @@ class AttackerNode(Node):
         if self.answer.resend(frame.seq):
             return
         ans = self.core.answer(frame.seq, frame.stamp_ns, self.period_ns, frame.f_hz)
+        ru.trace("att_out", frame.seq)              # computed; packing and publishing follow
         if not self._reported and getattr(self.core, "response", None) is not None:
             self._reported = True
             self.get_logger().info(f"reconnaissance: switching at {self.core.freq_hz:.3f} Hz")
@@ -112,7 +113,6 @@ class AttackerNode(Node):
             self.answer.publish(frame.seq, msg)
         self.answers += 1
         self._stamp_ns = frame.stamp_ns
-        ru.trace("att_out", frame.seq)
 
     def diag_callback(self) -> None:
         counters = dict(answers=self.answers, unreadable_frames=self.unreadable_frames,

@@ -80,9 +80,9 @@ class CmsBridgeNode(Node):
             self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
             return
         self._stamp_ns = cmd.stamp_ns
+        ru.trace("cms_applied_out", cmd.seq)        # computed; packing and publishing follow
         self.answer.publish(cmd.seq, ct.pack_plant_input(cmd.seq, cmd.stamp_ns, res.applied,
                                                          res.delay_s, self.names, self._msg))
-        ru.trace("cms_applied_out", cmd.seq)
 
     def diag_callback(self) -> None:
         c = self.core.counters

@@ -112,9 +112,9 @@ class DefenderNode(Node):
         if cmd is None:
             return
         self._stamp_ns = cmd.stamp_ns
+        ru.trace("def_cmd_out", cmd.seq)            # computed; packing and publishing follow
         self.answer.publish(cmd.seq, ct.pack_ev_command(cmd.seq, cmd.stamp_ns, cmd.u, cmd.flags,
                                                         self.names, self._msg))
-        ru.trace("def_cmd_out", cmd.seq)
         c = vars(self.core.counters)
         for key, seen in self._warned.items():
             if c[key] > seen:

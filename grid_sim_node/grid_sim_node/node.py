@@ -238,9 +238,9 @@ class GridSimNode(Node):
 
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
+        ru.trace("grid_pmu_out", seq)       # before packing and publishing: a hop includes them
         self.pub_clock.publish(ct.pack_clock(t_ns, self._clock_msg))
         self.pub_pmu.publish(ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg))
-        ru.trace("grid_pmu_out", seq)
         self._frame_sent = time.monotonic()
         if seq % self.status_every == 0:
             self.publish_status()

@@ -115,9 +115,9 @@ class ObserverNode(Node):
                                           throttle_duration_sec=1.0)
             return
         self._last_stamp_ns = frame.stamp_ns
+        ru.trace("obs_est_out", frame.seq)          # computed; packing and publishing follow
         self.answer.publish(frame.seq, ct.pack_state_estimate(frame.seq, frame.stamp_ns, x,
                                                               self.state_names, self._msg))
-        ru.trace("obs_est_out", frame.seq)
 
     def diag_callback(self) -> None:
         c = self.core.counters
