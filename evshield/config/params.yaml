@@ -8,3 +8,4 @@ evshield_recorder:
     chunk_size: 262144          # bytes; a chunk is also closed when it grows past this
     depth: 1000                 # subscription queue depth
     compression: zstd           # zstd | lz4 | none
+    diag_period_s: 1.0          # wall time between /diagnostics messages (its match counts), s

@@ -59,9 +59,9 @@ from typing import Sequence
 
 # Importing this module stays cheap (the `evshield` command builds its parsers with
 # add_live_arguments at every start): evshield.live_core, which imports the contract, is
-# imported where it is used.  These three equal live_core's (a unit test checks it).
+# imported where it is used, and takes these constants from here.
 HOST = "127.0.0.1"
-"""The only address the live server binds."""
+"""The only address the live server binds (loopback: never reachable from another machine)."""
 DEFAULT_PORT = 8765
 """Foxglove's default WebSocket port."""
 DEFAULT_MAX_RATE_HZ = 30.0

@@ -51,19 +51,10 @@ import numpy as np
 
 from evshield_base import contract as ct
 
-HOST = "127.0.0.1"
-"""The only address the live server binds (loopback: never reachable from another machine)."""
-
-DEFAULT_PORT = 8765
-"""Foxglove's default WebSocket port."""
-
-DEFAULT_MAX_RATE_HZ = 30.0
-"""Most JSON messages per wall second per channel (a plot refreshes at about this rate)."""
+from .live import DEFAULT_MAX_RATE_HZ, DEFAULT_PORT, HOST, NODE_NAME  # noqa: F401 - one definition
 
 LIVE_PREFIX = "/evshield/live"
 """Topic prefix of the JSON channels."""
-
-NODE_NAME = "evshield_live"
 
 
 class LiveError(ValueError):

@@ -84,6 +84,7 @@ class RecorderNode(Node):
         self.declare_parameter("chunk_size", 256 * 1024)   # bytes
         self.declare_parameter("depth", 1000)              # subscription queue depth
         self.declare_parameter("compression", "zstd")
+        self.declare_parameter("diag_period_s", 1.0)     # wall time between /diagnostics, s
         self.add_on_set_parameters_callback(self.on_set_parameters_callback)
 
         gp = self.get_parameter
@@ -96,7 +97,8 @@ class RecorderNode(Node):
             compression=gp("compression").value, custom={"recorder": NODE_NAME})
         self.subs = {}
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
-        self.create_timer(1.0, self.diag_callback, clock=ru.steady_clock())
+        self.create_timer(float(gp("diag_period_s").value), self.diag_callback,
+                          clock=ru.steady_clock())
         self.create_timer(float(gp("discovery_period_s").value), self.discovery_callback)
         self.create_timer(float(gp("flush_period_s").value), self.flush_callback)
         self.discovery_callback()
@@ -104,7 +106,7 @@ class RecorderNode(Node):
 
     def on_set_parameters_callback(self, params):
         for p in params:
-            if p.name in ("discovery_period_s", "flush_period_s") and not p.value > 0:
+            if p.name in ("discovery_period_s", "flush_period_s", "diag_period_s") and not p.value > 0:
                 return SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
             if p.name in ("chunk_size", "depth") and not p.value > 0:
                 return SetParametersResult(successful=False, reason=f"{p.name} must be > 0")

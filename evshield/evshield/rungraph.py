@@ -4,11 +4,11 @@ It joins the run's domain (localhost discovery only) with its own rclpy
 context, so several runs can follow each other in one process.  It
 
 * counts publishers and subscribers of every topic of the run's graph until
-  each reaches the expected number, and every writer reports (on
-  ``/diagnostics``) that it has matched that many subscriptions itself
+  each reaches the expected number, and both ends of every endpoint pair
+  report (on ``/diagnostics``) that they have matched each other
   (:meth:`RunGraph.wait_ready`) -- no sleeps.  Discovery seen from a third
-  participant is not enough: a writer delivers only to readers *it* has
-  matched, and at start-up that can lag by a few hundred ms;
+  participant is not enough: a reliable message passes only once writer and
+  reader have both matched, and at start-up that can lag by a few hundred ms;
 * latches ``start`` / ``stop`` on ``/evshield/run_control``;
 * follows ``/evshield/run_status`` (plant state, sim time, missed deadlines;
   optionally ``/clock`` too, for finer progress).
@@ -63,7 +63,6 @@ class RunGraph:
         self.counters: dict[str, str] = {}
         self.matched: dict[str, dict[str, int]] = {}   # node -> {topic: matched subscriptions}
         self.matched_pubs: dict[str, dict[str, int]] = {}  # node -> {topic: matched publishers}
-        self.reporting: set[str] = set()   # readers that must report their match (wait_ready)
         self.control_pub = self.node.create_publisher(
             contract.msg_class(contract.RUN_CONTROL), contract.RUN_CONTROL.name,
             contract.qos_profile(contract.RUN_CONTROL))
@@ -118,8 +117,10 @@ class RunGraph:
         subs = [i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)]
         return pubs, subs
 
-    def missing(self, expected: dict[str, tuple[int, int]]) -> list[str]:
-        """Human-readable shortfalls of ``expected`` = {topic: (min pubs, min subs)}."""
+    def missing(self, expected: dict[str, tuple[int, int]],
+                reporting: set[str] | frozenset = frozenset()) -> list[str]:
+        """Human-readable shortfalls of ``expected`` = {topic: (min pubs, min subs)}: endpoint
+        counts, writers' own match counts, and those of the readers in ``reporting``."""
         out = []
         for topic, (npub, nsub) in expected.items():
             pub, sub = self.counts(topic)
@@ -135,7 +136,7 @@ class RunGraph:
                 if n is None or n < nsub:
                     out.append(f"{topic}: publisher {writer} has matched "
                                f"{'?' if n is None else n}/{nsub} subscribers itself")
-            for reader in sorted(set(subs) & (self.reporting | {me})):
+            for reader in sorted(set(subs) & (set(reporting) | {me})):
                 n = (self.status_sub.get_publisher_count() if reader == me
                      else self.matched_pubs.get(reader, {}).get(topic))
                 if n is None or n < npub:
@@ -158,17 +159,16 @@ class RunGraph:
         GraphTimeout
             Listing what is still missing.
         """
-        self.reporting = set(reporting)
         t0 = time.monotonic()
         while True:
             if check:
                 check()
-            if not self.missing(expected):
+            if not self.missing(expected, reporting):
                 self.check_exclusive(expected)
                 return time.monotonic() - t0
             if time.monotonic() - t0 > timeout_s:
                 raise GraphTimeout("the nodes did not all connect within "
-                                   f"{timeout_s:g} s: " + "; ".join(self.missing(expected)))
+                                   f"{timeout_s:g} s: " + "; ".join(self.missing(expected, reporting)))
             self.spin(0.05)
 
     def check_exclusive(self, expected: dict[str, tuple[int, int]],

@@ -47,6 +47,8 @@ NODE_MODULES = {
     "attacker": "attacker_node.node",
     "recorder": "evshield.recorder",
 }
+#: Order in which the roles' processes start: the recorder first, so it sees every endpoint.
+START_ORDER = ("recorder",) + tuple(r for r in NODE_MODULES if r != "recorder")
 #: ROS node name of each role (params files are keyed ``/**`` so names are not needed there).
 ROS_NODE_NAMES = {**{v: v for v in contract.NODE_NAMES.values()},
                   "recorder": "evshield_recorder"}
@@ -326,8 +328,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     if from_install is not None:
         env = install_tree.install_env(from_install, env)
     specs = []
-    order = ["recorder"] + [r for r in NODE_MODULES if r != "recorder"]
-    for role in order:
+    for role in START_ORDER:
         pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role]).resolve()
         argv = (install_tree.node_argv(role, pfile, env) if from_install is not None else
                 [python, "-m", "evshield.noderun", NODE_MODULES[role],

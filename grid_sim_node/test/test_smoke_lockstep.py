@@ -126,9 +126,27 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
     ]
     start_pub = node.create_publisher(ct.msg_class(ct.RUN_CONTROL), ct.RUN_CONTROL.name,
                                       ct.qos_profile(ct.RUN_CONTROL))
+    from evshield_base.rosnode import MATCHED_KEY
+    matched: dict[tuple[str, str], int] = {}        # (node, topic) -> its writer's own match count
+
+    def on_diag(msg):
+        for st in msg.status:
+            name, _, _, values = ct.unpack_status(st)
+            matched.update({(name, k[len(MATCHED_KEY):]): int(v) for k, v in values.items()
+                            if k.startswith(MATCHED_KEY)})
+    node.create_subscription(ct.msg_class(ct.DIAGNOSTICS), ct.DIAGNOSTICS.name, on_diag,
+                             ct.qos_profile(ct.DIAGNOSTICS))
+
+    def writers_matched(topic: str, n: int) -> bool:
+        """Every writer of ``topic`` has matched ``n`` subscriptions itself (its diagnostics)."""
+        return all(matched.get((i.node_name, topic), -1) >= n
+                   for i in node.get_publishers_info_by_topic(topic)
+                   if i.node_name != node.get_name())
     deadline = time.monotonic() + timeout_s
     try:
-        # graph ready: every publisher/subscriber of the data flow is matched (incl. this monitor)
+        # graph ready: every publisher/subscriber of the data flow is matched (incl. this
+        # monitor), on both ends: discovery seen from here can run ahead of a writer's or a
+        # reader's own matching (the monitor once missed frames 1-90)
         want = [(ct.PMU.name, "sub", 4 if watch_data else 3), (ct.STATE_ESTIMATE.name, "pub", 1), (ct.STATE_ESTIMATE.name, "sub", 1),
                 (ct.EV_COMMAND.name, "pub", 1), (ct.EV_COMMAND.name, "sub", 2 + watch_data),
                 (ct.EV_APPLIED.name, "pub", 1), (ct.EV_APPLIED.name, "sub", 1 + watch_data),
@@ -139,8 +157,10 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
             dead = {k: p.returncode for k, p in procs.items() if p.poll() is not None}
             if dead:
                 raise RuntimeError(f"node exited early: {dead}; logs in {tmp}")
-            if all((node.count_subscribers(t) if kind == "sub" else node.count_publishers(t)) >= n
-                   for t, kind, n in want):
+            if (all((node.count_subscribers(t) if kind == "sub" else node.count_publishers(t)) >= n
+                    for t, kind, n in want)
+                    and all(writers_matched(t, n) for t, kind, n in want if kind == "sub")
+                    and all(s.get_publisher_count() >= 1 for s in subs)):   # and this monitor
                 break
         else:
             raise RuntimeError(f"graph not ready; logs in {tmp}")
