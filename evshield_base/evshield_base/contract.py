@@ -25,6 +25,13 @@ frame carries that frame's stamp and its ``seq``:
   time offset after ``header.stamp`` in seconds (>= 0; all zero when every
   channel has the same delay).  Channel ``i`` takes effect at
   ``header.stamp + velocity[i]`` and holds until a later value for it does.
+  Applied EV set-points also carry a validity: ``effort[i]`` is how long
+  (s) after its effect time channel ``i`` stays valid; an EV whose set-point
+  is not refreshed in time ramps it to zero (:func:`evshield_base.faults.expiry_factor`).
+  A validity <= 0 re-sends a set-point without refreshing it.
+* control messages (EV command, applied set-points, attack load) end their
+  ``frame_id`` with ``#<tag>``, an HMAC made with the run's key
+  (:mod:`evshield_base.auth`); receivers refuse a message with a wrong tag.
 
 Channel order
 -------------
@@ -57,8 +64,11 @@ bits 3-0    trigger reason
 ==========  =====================================================================
 
 A frame is *usable* (:func:`check_pmu`) when every generator's data-error
-bits are 00, no sync-error bit is set, and every value is finite and inside
-[:data:`F_MIN_HZ`, :data:`F_MAX_HZ`].
+bits are 00, at most half of the generators have the sync-error bit set,
+and every value is finite and inside [:data:`F_MIN_HZ`, :data:`F_MAX_HZ`].
+The values of unsynced generators (:func:`synced_mask`) are left out: the
+observer corrects its estimate with the synced ones only and the defender's
+threshold looks at the synced ones only.
 
 Lock-step protocol (grid_sim parameter ``lockstep: true``, the default)
 ------------------------------------------------------------------------
@@ -282,19 +292,21 @@ EV_COMMAND = Topic(
     "cms_ocpp_bridge, observer (its input u), recorder", "MW / Mvar",
     "stamp = source frame stamp; frame_id = seq; name = P3,Q3,...,P39,Q39; position = commanded "
     "delta_p_mw / delta_q_mvar; effort = flag word per channel (1 engaged, 2 saturated, 4 hold, 8 ramp). "
-    "Exactly one per PMU frame, never NaN.")
+    "Exactly one per PMU frame, never NaN. frame_id ends with the HMAC tag '#<hex>'.")
 EV_APPLIED = Topic(
     "/evshield/ev_applied", "sensor_msgs/msg/JointState", QOS_FRAME, "cms_ocpp_bridge",
     "grid_sim, recorder", "MW / Mvar, s",
     "stamp = effect time (earliest channel); frame_id = 'seq:frame_stamp_ns'; name = P3,Q3,...; "
     "position = what the EVs actually apply (p_mw / q_mvar); velocity = per-channel effect "
-    "offset after stamp (s, >= 0). One per EV command.")
+    "offset after stamp (s, >= 0); effort = per-channel validity after the effect time (s; "
+    "then the set-point ramps to zero). One per EV command, or per PMU frame while commands are "
+    "missing. frame_id ends with the HMAC tag '#<hex>'.")
 ATTACK = Topic(
     "/evshield/attack", "sensor_msgs/msg/JointState", QOS_FRAME, "attacker",
     "grid_sim, recorder", "MW, s",
     "stamp = effect time (earliest channel); frame_id = 'seq:frame_stamp_ns'; name = bus3,bus4,...; "
     "position = attack load p_mw; velocity = per-channel effect offset after stamp (s, >= 0). "
-    "One answer per PMU frame (also when unchanged).")
+    "One answer per PMU frame (also when unchanged). frame_id ends with the HMAC tag '#<hex>'.")
 RUN_CONTROL = Topic(
     "/evshield/run_control", "std_msgs/msg/String", QOS_LATCHED, "launcher", "grid_sim",
     "-", "data = 'start' (begin advancing) or 'stop' (finish now, as if end_time_s was reached).")
@@ -395,9 +407,14 @@ def _view(field) -> np.ndarray:
     return np.asarray(field, dtype=np.float64)
 
 
+def _untagged(frame_id: str) -> str:
+    """``frame_id`` without its authenticity tag (``#<hex>``, :mod:`evshield_base.auth`)."""
+    return frame_id.split("#", 1)[0]
+
+
 def _seq_of(frame_id: str) -> int:
     try:
-        return int(frame_id.split(":", 1)[0])
+        return int(_untagged(frame_id).split(":", 1)[0])
     except ValueError:
         raise ContractError(f"frame_id {frame_id!r} does not start with a sequence number") from None
 
@@ -465,6 +482,7 @@ class FrameReject(enum.Enum):
     NOT_FINITE = "NaN or inf value"
     OUT_OF_RANGE = "frequency outside the physical range"
     WRONG_SIZE = "wrong number of generators"
+    STALE = "time stamp not newer than the previous frame's (frozen PMU)"
 
 
 def check_pmu(f_hz: np.ndarray, stat: np.ndarray, n_gen: int | None = None,
@@ -479,13 +497,18 @@ def check_pmu(f_hz: np.ndarray, stat: np.ndarray, n_gen: int | None = None,
     st = np.asarray(stat).astype(np.int64)
     if np.any(st & STAT_DATA_ERROR_MASK):
         return FrameReject.STAT_INVALID
-    if np.any(st & STAT_SYNC_ERROR):
+    if 2 * np.count_nonzero(st & STAT_SYNC_ERROR) > st.size:
         return FrameReject.SYNC_ERROR
     if not np.all(np.isfinite(f_hz)):
         return FrameReject.NOT_FINITE
     if f_hz.min() < f_min_hz or f_hz.max() > f_max_hz:
         return FrameReject.OUT_OF_RANGE
     return None
+
+
+def synced_mask(stat: np.ndarray) -> np.ndarray:
+    """(g,) bool: the generators whose STAT has no sync-error bit (their values can be used)."""
+    return (np.asarray(stat).astype(np.int64) & STAT_SYNC_ERROR) == 0
 
 
 # --------------------------------------------------------------------------
@@ -585,6 +608,7 @@ class PlantInput:
     effect_ns : (n,) int64     per-channel effect time, sim ns
     values : (n,) ndarray      MW / Mvar
     names : tuple of str
+    until_ns : (n,) int64      per-channel end of validity, sim ns (:data:`NEVER_NS`: no validity)
     """
 
     seq: int
@@ -592,16 +616,23 @@ class PlantInput:
     effect_ns: np.ndarray
     values: np.ndarray
     names: tuple[str, ...] = ()
+    until_ns: np.ndarray | None = None
+
+
+NEVER_NS = np.iinfo(np.int64).max
+"""``until_ns`` of an input without a validity."""
 
 
 def pack_plant_input(seq: int, frame_stamp_ns: int, values: np.ndarray, delay_s: np.ndarray | float,
-                     names: Sequence[str], msg=None):
+                     names: Sequence[str], msg=None, validity_s: np.ndarray | float | None = None):
     """Build an applied-set-point or attack ``JointState``.
 
     Parameters
     ----------
     values : (n,) array        MW / Mvar, finite
     delay_s : (n,) array or float   per-channel delay after the frame stamp, s (>= 0)
+    validity_s : (n,) array, float or None
+        per-channel validity after the effect time, s (None: no validity, ``effort`` empty)
     """
     values = np.asarray(values, dtype=np.float64)
     if values.shape != (len(names),):
@@ -619,11 +650,18 @@ def pack_plant_input(seq: int, frame_stamp_ns: int, values: np.ndarray, delay_s:
     msg.name = list(names)
     msg.position = _dvec(values)
     msg.velocity = _dvec((delay_ns - first_ns) / NS_PER_S)
+    if validity_s is None:
+        msg.effort = array.array("d")
+    else:
+        valid = np.broadcast_to(np.asarray(validity_s, dtype=np.float64), values.shape)
+        if not np.all(np.isfinite(valid)):
+            raise ContractError("plant input validity contains NaN or inf")
+        msg.effort = _dvec(valid)
     return msg
 
 
 def unpack_plant_input(msg, names: bool = True) -> PlantInput:
-    fid = msg.header.frame_id
+    fid = _untagged(msg.header.frame_id)
     try:
         seq_s, frame_s = fid.split(":")
         seq, frame_ns = int(seq_s), int(frame_s)
@@ -636,8 +674,15 @@ def unpack_plant_input(msg, names: bool = True) -> PlantInput:
     if off.shape != v.shape:
         raise ContractError(f"plant input: {off.size} offsets for {v.size} values")
     eff = stamp_to_ns(msg.header.stamp) + np.rint(off * NS_PER_S).astype(np.int64)
+    valid = _view(msg.effort)
+    if valid.size == 0:
+        until = np.full(v.shape, NEVER_NS, dtype=np.int64)
+    elif valid.shape != v.shape or not np.all(np.isfinite(valid)):
+        raise ContractError(f"plant input: {valid.size} validities for {v.size} values, or not finite")
+    else:
+        until = eff + np.rint(np.clip(valid, -1e6, 1e6) * NS_PER_S).astype(np.int64)
     return PlantInput(seq=seq, frame_stamp_ns=frame_ns, effect_ns=eff, values=v,
-                      names=tuple(msg.name) if names else ())
+                      names=tuple(msg.name) if names else (), until_ns=until)
 
 
 pack_ev_applied = pack_plant_input
