@@ -20,6 +20,8 @@ from evshield_base import contract as ct
 from rclpy.node import Node
 
 from evshield_base import rosnode as ru
+from evshield_base.auth import Authenticator
+from evshield_base.faults import SeqGate
 from .core import PARAMS, strategy_from_params
 from .dynamic import estimator_attack_bound
 
@@ -79,7 +81,8 @@ class AttackerNode(Node):
                 + f"; its own loop's abscissa {estimator_attack_bound(self.core.design):.3f} 1/s")
         self.period_ns = ct.s_to_ns(frame_period_s)
         self.names = list(ct.attack_channel_names(buses))
-        self.answer = ru.FrameAnswer(ru.publisher(self, ct.ATTACK))
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.ATTACK), Authenticator(ct.ATTACK.name))
+        self.frames = SeqGate()
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
         self._msg = ct.msg_class(ct.ATTACK)()
@@ -100,6 +103,8 @@ class AttackerNode(Node):
             return
         if self.answer.resend(frame.seq):
             return
+        if not self.frames.take(frame.seq):         # a repeat or older frame: never used twice
+            return
         ans = self.core.answer(frame.seq, frame.stamp_ns, self.period_ns, frame.f_hz)
         ru.trace("att_out", frame.seq)              # computed; packing and publishing follow
         if not self._reported and getattr(self.core, "response", None) is not None:
@@ -116,7 +121,7 @@ class AttackerNode(Node):
 
     def diag_callback(self) -> None:
         counters = dict(answers=self.answers, unreadable_frames=self.unreadable_frames,
-                        **ru.matched_counters(self))
+                        **self.frames.counters("frame_"), **ru.matched_counters(self))
         st = ct.pack_status(self.get_name(), "ok", counters, level=1 if self.unreadable_frames else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

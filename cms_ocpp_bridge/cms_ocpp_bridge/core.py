@@ -29,6 +29,18 @@ Per command (one per PMU frame):
 The sign convention is the contract's: positive = more load = more charging.
 The set-point sent is ``baseline + delta`` with a zero baseline by default,
 i.e. the deviation from the operating point the plant models.
+
+Validity and missing commands (:class:`SetpointKeeper`)
+-------------------------------------------------------
+Every applied set-point is valid for ``validity_s`` after it takes effect
+(an OCPP charging profile's validity); the EVs ramp a set-point nobody
+refreshes to zero over ``expiry_ramp_s`` (:func:`evshield_base.faults.expiry_factor`,
+the same law the plant applies).  The bridge also sees the PMU frames: when
+the defender's commands have been missing for more than ``stale_frames``
+frames (the defender died), or a frame comes again in lock-step without its
+command (the command was lost), the bridge answers the frame itself with the
+held set-points *without refreshing them*, so they expire; a restarted
+defender's commands are taken again from its next frame.
 """
 
 from __future__ import annotations
@@ -39,7 +51,8 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from evshield_base.contract import EV_BUSES
+from evshield_base.contract import EV_BUSES, NS_PER_S
+from evshield_base.faults import SeqGate, expiry_factor
 
 
 class CmsError(ValueError):
@@ -270,6 +283,9 @@ class CmsConfig:
     seed: int = 0
     ocpp_mode: str = "template"
     validate_every: int = 0
+    validity_s: float = 0.5
+    expiry_ramp_s: float = 0.5
+    stale_frames: int = 3
 
     def __post_init__(self):
         p = np.asarray(self.capacity_p_mw, float).reshape(-1)
@@ -293,7 +309,12 @@ class CmsConfig:
             raise CmsError(f"delay_mode must be 'fixed' or 'gaussian', got {self.delay_mode!r}")
         if self.delay_per not in ("bus", "channel"):
             raise CmsError(f"delay_per must be 'bus' or 'channel', got {self.delay_per!r}")
-        for name in ("delay_s", "delay_mean_s", "delay_std_s", "delay_max_s", "resource_cap_mw"):
+        if self.stale_frames < 0:
+            raise CmsError(f"stale_frames must be >= 0, got {self.stale_frames}")
+        if not (np.isfinite(self.validity_s) and self.validity_s > 0):
+            raise CmsError(f"validity_s must be finite and > 0, got {self.validity_s}")
+        for name in ("delay_s", "delay_mean_s", "delay_std_s", "delay_max_s", "resource_cap_mw",
+                     "expiry_ramp_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise CmsError(f"{name} must be finite and >= 0, got {v}")
@@ -319,6 +340,10 @@ class CmsCounters:
     rejected: int = 0            # wrong size / non-finite command
     requests: int = 0            # OCPP requests built
     capped: int = 0              # commands scaled down by the resource cap
+    old_commands: int = 0        # repeats, or older than the newest command (never used)
+    late_commands: int = 0       # commands for a frame already answered without them
+    stale_answers: int = 0       # frames answered without a command (held set-points)
+    expired_answers: int = 0     # ... of which past the set-points' validity
 
 
 @dataclasses.dataclass
@@ -330,11 +355,14 @@ class CmsResult:
     applied : (2 n_ev,) ndarray    what the EVs apply, MW / Mvar, ``u`` order
     delay_s : (2 n_ev,) ndarray    per-channel delay after the frame stamp, s
     payloads : list of dict        the OCPP requests of this frame (reused objects in template mode)
+    validity_s : (2 n_ev,) ndarray per-channel validity after the effect time, s (<= 0: a held
+                                   set-point re-sent without refreshing it)
     """
 
     applied: np.ndarray
     delay_s: np.ndarray
     payloads: list
+    validity_s: np.ndarray | None = None
 
 
 class CmsBridge:
@@ -428,12 +456,81 @@ class CmsBridge:
         return CmsResult(applied=applied, delay_s=self._draw_delay(), payloads=payloads)
 
 
+class SetpointKeeper:
+    """Joins PMU frames and commands by ``seq``; answers frames whose command is missing.
+
+    Parameters
+    ----------
+    bridge : CmsBridge
+
+    Each method returns the :class:`CmsResult` answering a frame, or None
+    when there is nothing to send now.  A frame is answered at most once.
+    """
+
+    def __init__(self, bridge: CmsBridge):
+        self.bridge = bridge
+        c = bridge.config
+        self.validity_ns = int(round(c.validity_s * NS_PER_S))
+        self.ramp_ns = int(round(c.expiry_ramp_s * NS_PER_S))
+        self.commands = SeqGate()
+        self.answered = -1
+        n = 2 * c.n_ev
+        self._held = np.zeros(n)                   # last applied set-points, MW / Mvar
+        self._until = np.zeros(n, dtype=np.int64)  # their end of validity, sim ns
+        self._zero = np.zeros(n)
+        self._frames_seen = 0                      # PMU frames seen
+        self._cmd_at = 0                           # ... when the newest command came
+
+    def on_command(self, seq: int, stamp_ns: int, u: np.ndarray) -> CmsResult | None:
+        """The defender's command for frame ``seq``: processed unless old or already answered.
+
+        Raises
+        ------
+        CmsError
+            Wrong size or non-finite command.
+        """
+        if not self.commands.take(seq):
+            self.bridge.counters.old_commands += 1
+            return None
+        self._cmd_at = self._frames_seen
+        if seq <= self.answered:
+            self.bridge.counters.late_commands += 1
+            return None
+        res = self.bridge.process(u)
+        self.answered = seq
+        self._held = res.applied.copy()
+        self._until = stamp_ns + np.rint(res.delay_s * NS_PER_S).astype(np.int64) + self.validity_ns
+        res.validity_s = np.full(res.applied.shape, self.validity_ns / NS_PER_S)
+        return res
+
+    def on_frame(self, seq: int, stamp_ns: int, again: bool = False) -> CmsResult | None:
+        """PMU frame ``seq`` arrived (``again``: the plant sent it again, its answer is missing).
+
+        Answered now, with the held set-points, when the commands have been missing for more
+        than ``stale_frames`` frames or when the frame came again without its command.
+        """
+        if not again:
+            self._frames_seen += 1
+        if seq <= self.answered:
+            return None
+        if not again and self._frames_seen - self._cmd_at <= self.bridge.config.stale_frames:
+            return None                              # its command should come
+        c = self.bridge.counters
+        c.stale_answers += 1
+        factor = expiry_factor(stamp_ns, self._until, self.ramp_ns)
+        if np.any(factor < 1):
+            c.expired_answers += 1
+        self.answered = seq
+        return CmsResult(applied=self._held * factor, delay_s=self._zero, payloads=[],
+                         validity_s=(self._until - stamp_ns) / NS_PER_S)
+
+
 def default_clusters(n_ev: int, clusters: Sequence[int] | int) -> np.ndarray:
     """Clusters per bus from a parameter: one int for all buses, or one per bus."""
     arr = np.atleast_1d(np.asarray(clusters, dtype=float))
     return np.full(n_ev, arr[0]) if arr.size == 1 else arr
 
 
-__all__ = ["CmsBridge", "CmsConfig", "CmsError", "ClusterQuantizer", "CmsResult", "CountingSink", "IdentityQuantizer",
+__all__ = ["SetpointKeeper", "CmsBridge", "CmsConfig", "CmsError", "ClusterQuantizer", "CmsResult", "CountingSink", "IdentityQuantizer",
            "OcppRequestBuilder", "Quantizer", "build_request", "request_payload", "validate_payload",
            "default_clusters", "EV_BUSES"]

@@ -2,7 +2,9 @@
 
 Thin shell over :mod:`cms_ocpp_bridge.core`.  The applied set-points answer
 the command's frame (frame_id ``seq:frame_stamp_ns``) and carry per-channel
-effect times (frame stamp + communication delay).
+effect times (frame stamp + communication delay) and validities.  The node
+also follows the PMU frames, so it can answer frames whose command is
+missing (:class:`cms_ocpp_bridge.core.SetpointKeeper`).
 """
 
 from __future__ import annotations
@@ -14,12 +16,15 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+import time
+
 import numpy as np
 from evshield_base import contract as ct
 from rclpy.node import Node
 
 from evshield_base import rosnode as ru
-from .core import CmsBridge, CmsConfig, CmsError, ClusterQuantizer, default_clusters
+from evshield_base.auth import Authenticator
+from .core import CmsBridge, CmsConfig, CmsError, ClusterQuantizer, SetpointKeeper, default_clusters
 
 
 class CmsBridgeNode(Node):
@@ -48,6 +53,14 @@ class CmsBridgeNode(Node):
         ocpp_mode = d("ocpp_mode", "template", "'template', 'dataclass' or 'off'")
         validate_every = d("validate_every", 0, "schema-validate every n-th batch (0 = templates only)")
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
+        validity_s = d("validity_s", 0.5, "an applied set-point is valid this long after it takes "
+                                          "effect, s; then the EVs ramp it to zero")
+        expiry_ramp_s = d("expiry_ramp_s", 0.5, "ramp to zero after the validity, s")
+        stale_frames = d("stale_frames", 3, "commands missing for more frames than this: answer "
+                                            "each PMU frame at once with the held set-points")
+        self.resend_gap_s = d("resend_gap_s", 0.05, "a PMU frame coming again at least this much "
+                              "wall time later is the plant's resend (its command was lost); "
+                              "sooner, it is a duplicate, s")
         n_ev = len(ev_buses)
         cap_p = np.asarray(capacity_mw, float) if capacity_mw else ct.default_ev_capacity_mw(ev_buses, fleet_mw)
         cap_q = np.asarray(capacity_mvar, float) if capacity_mvar else cap_p.copy()
@@ -57,12 +70,19 @@ class CmsBridgeNode(Node):
             delay_max_s=delay_max_s, delay_per=delay_per, uncertainty=uncertainty,
             uncertainty_per_frame=per_frame, resource_cap_mw=cap_mw,
             baseline_p_mw=np.asarray(baseline, float) if baseline else None, seed=seed,
-            ocpp_mode=ocpp_mode, validate_every=validate_every)
+            ocpp_mode=ocpp_mode, validate_every=validate_every, validity_s=validity_s,
+            expiry_ramp_s=expiry_ramp_s, stale_frames=stale_frames)
         self.core = CmsBridge(config, ClusterQuantizer(cluster_evs, ev_rate_kw) if cluster_evs else None)
         self.names = list(ct.ev_channel_names(ev_buses))
-        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_APPLIED))
+        self.keeper = SetpointKeeper(self.core)
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_APPLIED),
+                                     Authenticator(ct.EV_APPLIED.name))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        self.cmd_auth = Authenticator(ct.EV_COMMAND.name)
+        self._last_pmu_seq = -1
+        self._last_pmu_wall = 0.0
         ru.subscription(self, ct.EV_COMMAND, self.command_callback)
+        ru.subscription(self, ct.PMU, self.pmu_callback)
         self._msg = ct.msg_class(ct.EV_APPLIED)()
         self._stamp_ns = 0
         self.create_timer(diag_period_s, self.diag_callback, clock=ru.steady_clock())
@@ -71,22 +91,53 @@ class CmsBridgeNode(Node):
 
     def command_callback(self, msg) -> None:
         ru.trace("cms_cmd_in", -1)
+        if not self.cmd_auth.check(msg):
+            self.get_logger().warning("EV command with a wrong authenticity tag refused",
+                                      throttle_duration_sec=1.0)
+            return
         try:
             cmd = ct.unpack_ev_command(msg, names=False)
             if self.answer.resend(cmd.seq):
                 return
-            res = self.core.process(cmd.values)
+            res = self.keeper.on_command(cmd.seq, cmd.stamp_ns, cmd.values)
         except (ct.ContractError, CmsError) as exc:
             self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
             return
-        self._stamp_ns = cmd.stamp_ns
-        ru.trace("cms_applied_out", cmd.seq)        # computed; packing and publishing follow
-        self.answer.publish(cmd.seq, ct.pack_plant_input(cmd.seq, cmd.stamp_ns, res.applied,
-                                                         res.delay_s, self.names, self._msg))
+        self._send(cmd.seq, cmd.stamp_ns, res)
+
+    def pmu_callback(self, msg) -> None:
+        try:
+            frame = ct.unpack_pmu(msg, names=False)
+        except ct.ContractError:
+            return                                  # the defender counts unreadable frames
+        now = time.monotonic()
+        again = frame.seq == self._last_pmu_seq and now - self._last_pmu_wall >= self.resend_gap_s
+        if frame.seq > self._last_pmu_seq:
+            self._last_pmu_seq, self._last_pmu_wall = frame.seq, now
+        elif not again:
+            return                                  # a duplicate or an older frame
+        if again and self.answer.resend(frame.seq):
+            return
+        res = self.keeper.on_frame(frame.seq, frame.stamp_ns, again)
+        if res is not None:
+            self.get_logger().warning(f"frame {frame.seq}: no command, held set-points sent "
+                                      f"(total {self.core.counters.stale_answers})",
+                                      throttle_duration_sec=1.0)
+        self._send(frame.seq, frame.stamp_ns, res)
+
+    def _send(self, seq: int, stamp_ns: int, res) -> None:
+        if res is None:
+            return
+        self._stamp_ns = stamp_ns
+        ru.trace("cms_applied_out", seq)            # computed; packing and publishing follow
+        self.answer.publish(seq, ct.pack_plant_input(seq, stamp_ns, res.applied, res.delay_s,
+                                                     self.names, self._msg, res.validity_s))
 
     def diag_callback(self) -> None:
         c = self.core.counters
         st = ct.pack_status(self.get_name(), "ok", dict(vars(c), clusters=self.core.n_clusters,
+                                                   forged_refused=self.cmd_auth.refused,
+                                                   **self.keeper.commands.counters("command_"),
                                                    **ru.matched_counters(self)),
                             level=1 if c.rejected else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))

@@ -48,7 +48,7 @@ import enum
 import numpy as np
 
 from evshield_base.contract import (CMD_ENGAGED, CMD_HOLD, CMD_RAMP, CMD_SATURATED, F_MAX_HZ, F_MIN_HZ,
-                               NOMINAL_FREQ_HZ, check_pmu)
+                               NOMINAL_FREQ_HZ, FrameReject, check_pmu, synced_mask)
 
 
 class DefenderError(ValueError):
@@ -140,7 +140,8 @@ class DefenderCounters:
     commands: int = 0            # commands produced (one per frame)
     engagements: int = 0
     releases: int = 0
-    bad_frames: int = 0          # PMU frames failing check_pmu
+    bad_frames: int = 0          # PMU frames failing check_pmu, or stale (stamp not newer)
+    old_frames: int = 0          # PMU frames not newer than the newest seen (ignored)
     bad_estimates: int = 0       # NaN/inf or wrong-size estimates
     old_estimates: int = 0       # for an answered frame or older than max_age_frames (ignored)
     stale_answers: int = 0       # frames answered without an estimate (observer silent)
@@ -199,24 +200,39 @@ class Defender:
         self._newest_seq = -1                 # newest PMU seq seen
         self._last_est_seq = -1               # newest usable estimate seq
         self._answered = -1                   # newest seq answered
+        self._last_stamp_ns = -1              # stamp of the newest usable PMU frame
+        self._pmu_seen = 0                    # PMU frames taken so far
+        self._est_at = 0                      # ... when the newest usable estimate came
         self._pmu: dict[int, tuple[int, np.ndarray | None]] = {}  # seq -> (stamp_ns, dev or None=bad)
         self._est: dict[int, np.ndarray | None] = {}               # seq -> x_hat (None = unusable)
+
+    @property
+    def newest_seq(self) -> int:
+        """The newest PMU frame seen (-1 before the first)."""
+        return self._newest_seq
 
     # -------------------------------------------------------------- inputs
     def on_pmu(self, seq: int, stamp_ns: int, f_hz: np.ndarray, stat: np.ndarray,
                n_gen: int | None = None) -> Command | None:
         """Take PMU frame ``seq``; return the command for it if it can be decided now."""
-        if seq <= self._answered:
+        if seq <= self._newest_seq:
+            self.counters.old_frames += 1     # a repeat, or older than one seen: never used
             return None
-        self._newest_seq = max(self._newest_seq, seq)
+        self._newest_seq = seq
+        self._pmu_seen += 1
         self._drop_old()
         f_hz = np.asarray(f_hz, dtype=float)
         bad = check_pmu(f_hz, stat, n_gen, self.config.f_min_hz, self.config.f_max_hz)
+        if bad is None:
+            if stamp_ns <= self._last_stamp_ns:
+                bad = FrameReject.STALE            # a frozen PMU: its values are old
+            else:
+                self._last_stamp_ns = stamp_ns
         if bad is not None:
             self.counters.bad_frames += 1
             self._est.pop(seq, None)
             return self._fallback(seq, stamp_ns)
-        dev = f_hz - NOMINAL_FREQ_HZ
+        dev = np.where(synced_mask(stat), f_hz - NOMINAL_FREQ_HZ, 0.0)   # unsynced left out
         if self.disarm_reason:
             return self._disarmed(seq, stamp_ns)
         if seq in self._est:
@@ -224,7 +240,7 @@ class Defender:
             if x is None:                       # its estimate was unusable
                 return self._fallback(seq, stamp_ns)
             return self._control(seq, stamp_ns, dev, x)
-        if seq - self._last_est_seq > self.config.stale_frames:
+        if self._pmu_seen - self._est_at > self.config.stale_frames:
             # observer silent: answer now; the engagement mode is frozen meanwhile
             self.counters.stale_answers += 1
             return self._fallback(seq, stamp_ns)
@@ -233,10 +249,14 @@ class Defender:
 
     def on_estimate(self, seq: int, stamp_ns: int, x_hat: np.ndarray) -> Command | None:
         """Take the estimate for frame ``seq``; return the command if the frame's PMU data is in."""
+        x = np.asarray(x_hat, dtype=float)
         if seq <= self._answered or self._newest_seq - seq > self.config.max_age_frames:
             self.counters.old_estimates += 1
+            if x.shape == (self.n_states,) and np.all(np.isfinite(x)):
+                # too late to use, but the observer is alive: wait for its estimates again
+                # (else a defender that fell back once would answer alone for good)
+                self._est_at = self._pmu_seen
             return None
-        x = np.asarray(x_hat, dtype=float)
         pending = self._pmu.pop(seq, None)
         if x.shape != (self.n_states,) or not np.all(np.isfinite(x)):
             self.counters.bad_estimates += 1
@@ -245,6 +265,7 @@ class Defender:
             self._est[seq] = None               # the PMU frame, when it comes, gets a fallback
             return None
         self._last_est_seq = max(self._last_est_seq, seq)
+        self._est_at = self._pmu_seen
         if pending is None:
             self._est[seq] = x
             return None

@@ -19,6 +19,8 @@ from evshield_base import contract as ct
 from rclpy.node import Node
 
 from evshield_base import rosnode as ru
+from evshield_base.auth import Authenticator
+from evshield_base.faults import FaultSpecError, FrameFaults, faults_from_param
 from .core import Defender, DefenderConfig, DefenderError
 from offline_synthesis.gainfile import load_gain_file
 
@@ -48,7 +50,15 @@ class DefenderNode(Node):
         f_min_hz = d("f_min_hz", ct.F_MIN_HZ, "reject frames below this, Hz")
         f_max_hz = d("f_max_hz", ct.F_MAX_HZ, "reject frames above this, Hz")
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
+        faults = d("faults", "", "injected faults, JSON list (evshield_base.faults); this node "
+                                 "applies the frame faults on topic ev_command")
+        faults_seed = d("faults_seed", 0, "seed of the fault injection")
 
+        try:
+            self.cmd_faults = FrameFaults(faults_from_param(faults), "ev_command", frame_period_s,
+                                          faults_seed)
+        except FaultSpecError as exc:
+            raise DefenderError(str(exc)) from None
         if not gain_file:
             raise DefenderError("parameter gain_file is required")
         n_ev = len(ev_buses)
@@ -73,7 +83,8 @@ class DefenderNode(Node):
             self.get_logger().error(f"DISARMED, answering zeros: {self.core.disarm_reason}")
         self.names = list(ct.ev_channel_names(ev_buses))
         self.n_gen: int | None = None
-        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_COMMAND))
+        self.answer = ru.FrameAnswer(ru.publisher(self, ct.EV_COMMAND),
+                                     Authenticator(ct.EV_COMMAND.name), self.cmd_faults)
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
         ru.subscription(self, ct.STATE_ESTIMATE, self.estimate_callback)
@@ -95,6 +106,8 @@ class DefenderNode(Node):
             return
         if self.answer.resend(frame.seq):
             return
+        if frame.seq == self.core.newest_seq:
+            return                            # sent again while its estimate is awaited
         if self.n_gen is None:
             self.n_gen = frame.f_hz.size      # generator count fixed by the first frame
         self._publish(self.core.on_pmu(frame.seq, frame.stamp_ns, frame.f_hz, frame.stat, self.n_gen))
@@ -127,6 +140,7 @@ class DefenderNode(Node):
         c = self.core.counters
         level = 2 if self.core.disarm_reason else 1 if (c.bad_frames or c.stale_answers) else 0
         counters = dict(vars(c), mode=self.core.mode.value, disarmed=self.core.disarm_reason or "no",
+                        **{f"cmd_{k}": v for k, v in self.cmd_faults.counters.items()},
                         **ru.matched_counters(self))
         st = ct.pack_status(self.get_name(), self.core.mode.value, counters, level=level)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))

@@ -141,3 +141,40 @@ def test_always_engaged_commands_from_the_first_frame_and_never_releases():
         c = frame(d, seq, 0.0, [1e-4, 0.0])
     assert d.mode is Mode.ENGAGED and d.counters.releases == 0
     np.testing.assert_allclose(c.u, 0.1)
+
+
+def test_repeated_late_and_stale_frames_are_never_used():
+    d = make(always_engaged=True)
+    frame(d, 0, 0.0, [0.01, 0.0])
+    last = frame(d, 1, 0.0, [0.02, 0.0])
+    assert d.on_pmu(1, 10, f(0.0), OK, 4) is None and d.on_pmu(0, 0, f(0.0), OK, 4) is None
+    assert d.counters.old_frames == 2
+    # a frozen PMU: a new seq with the previous frame's stamp is unusable -> hold
+    c = d.on_pmu(2, 10, f(0.0), OK, 4)
+    assert c is not None and c.flags[0] & ct.CMD_HOLD and d.counters.bad_frames == 1
+    np.testing.assert_array_equal(c.u, last.u)                # the last command, held
+
+
+def test_unsynced_generators_are_left_out_of_the_threshold():
+    d = make(threshold_hz=0.03)
+    stat = OK.copy()
+    stat[0] = ct.STAT_SYNC_ERROR
+    bad_gen = 60.0 + np.array([0.5, 0.0, 0.0, 0.0])         # only the unsynced one is off
+    assert d.on_pmu(0, 0, bad_gen, stat, 4) is None
+    c = d.on_estimate(0, 0, np.array([0.01, 0.0]))
+    assert d.mode is Mode.IDLE and np.all(c.u == 0)
+    stat[:3] = ct.STAT_SYNC_ERROR                             # 3 of 4 unsynced: the frame is unusable
+    c = d.on_pmu(1, 10, f(0.0), stat, 4)
+    assert c is not None and c.flags[0] & ct.CMD_HOLD
+
+
+def test_defender_waits_for_estimates_again_once_a_late_one_shows_the_observer_is_back():
+    d = make(always_engaged=True, stale_frames=3)
+    frame(d, 0, 0.0, [0.01, 0.0])
+    for s in range(1, 6):                                   # the observer falls silent
+        c = d.on_pmu(s, s * 10, f(0.0), OK, 4)
+    assert c is not None and c.flags[0] & ct.CMD_HOLD       # answering alone (stale)
+    assert d.on_estimate(5, 50, np.array([0.01, 0.0])) is None   # late: frame 5 is answered
+    assert d.on_pmu(6, 60, f(0.0), OK, 4) is None           # waits for estimate 6 again
+    c = d.on_estimate(6, 60, np.array([0.03, 0.0]))
+    assert c is not None and not c.flags[0] & ct.CMD_HOLD and np.allclose(c.u[:3], 30.0)

@@ -33,8 +33,9 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from evshield_base.contract import (ATTACK_BUSES, EV_BUSES, NOMINAL_FREQ_HZ, NS_PER_S,
-                               STAT_PMU_ERROR, PlantInput, s_to_ns)
+from evshield_base.contract import (ATTACK_BUSES, EV_BUSES, NEVER_NS, NOMINAL_FREQ_HZ, NS_PER_S,
+                                    STAT_PMU_ERROR, STAT_SYNC_ERROR, PlantInput, s_to_ns)
+from evshield_base.faults import OUT_OF_RANGE_HZ, Fault, expiry_factor
 
 
 class GridSimError(ValueError):
@@ -167,7 +168,14 @@ class AndesPlant:
 
 
 class InputSchedule:
-    """Per-channel values that take effect at given times and hold until replaced.
+    """Per-channel values that take effect at given times and hold until replaced or expired.
+
+    A value may carry a validity (``until_ns``): after it the value ramps to
+    zero over ``ramp_ns`` (:func:`evshield_base.faults.expiry_factor`), as a
+    charger drops a set-point its CMS stopped refreshing.  A value whose
+    validity ends before it takes effect does not refresh the channel (the
+    CMS re-sending a set-point it has no new command for): the channel keeps
+    its value and its validity.
 
     Parameters
     ----------
@@ -175,28 +183,46 @@ class InputSchedule:
         Number of channels.
     quantum_ns : int
         Effect times are rounded up to a multiple of this.
+    ramp_ns : int
+        Ramp to zero after the validity, ns.
     """
 
-    def __init__(self, n: int, quantum_ns: int):
+    def __init__(self, n: int, quantum_ns: int, ramp_ns: int = 0):
         self.n = n
         self.quantum_ns = int(quantum_ns)
+        self.ramp_ns = int(ramp_ns)
         #: Values in force now, (n,).
         self.current = np.zeros(n)
-        # pending updates: list of (effect_ns (n,) int64, values (n,), seq)
-        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+        #: End of each channel's validity, (n,) int64 ns (NEVER_NS: none).
+        self.until = np.full(n, NEVER_NS, dtype=np.int64)
+        # pending updates: list of (effect_ns (n,) int64, values (n,), until_ns (n,) int64)
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def offer(self, effect_ns: np.ndarray, values: np.ndarray) -> None:
-        """Queue ``values`` taking effect per channel at ``effect_ns`` (rounded up)."""
+    def offer(self, effect_ns: np.ndarray, values: np.ndarray, until_ns: np.ndarray | None = None) -> None:
+        """Queue ``values`` taking effect per channel at ``effect_ns`` (rounded up), valid until
+        ``until_ns`` (None: no validity)."""
         q = self.quantum_ns
         eff = -(-np.asarray(effect_ns, dtype=np.int64) // q) * q
-        self._pending.append((eff, np.asarray(values, dtype=float)))
+        until = (np.full(self.n, NEVER_NS, dtype=np.int64) if until_ns is None
+                 else np.asarray(until_ns, dtype=np.int64))
+        self._pending.append((eff, np.asarray(values, dtype=float), until))
+
+    def effective(self, t_ns: int) -> np.ndarray:
+        """Values applied at ``t_ns``: :attr:`current` times each channel's expiry factor."""
+        if self.until.min() == NEVER_NS:
+            return self.current
+        return self.current * expiry_factor(t_ns, self.until, self.ramp_ns)
+
+    def expired(self, t_ns: int) -> int:
+        """How many channels are past their validity at ``t_ns``."""
+        return int(np.count_nonzero(self.until < t_ns))
 
     def breakpoints(self, t0_ns: int, t1_ns: int) -> list[int]:
         """Sorted distinct effect times strictly inside ``(t0_ns, t1_ns)``."""
         if not self._pending:
             return []
         pts: set[int] = set()
-        for eff, _ in self._pending:
+        for eff, _, _ in self._pending:
             inside = eff[(eff > t0_ns) & (eff < t1_ns)]
             if inside.size:
                 pts.update(inside.tolist())
@@ -208,20 +234,19 @@ class InputSchedule:
             return 0
         changed = 0
         keep = []
-        for eff, val in self._pending:           # oldest first: a later update wins
+        for eff, val, until in self._pending:    # oldest first: a later update wins
             due = eff <= t_ns
-            if due.all():
-                self.current[:] = val
-                changed += self.n
-                continue
             if due.any():
-                self.current[due] = val[due]
+                fresh = due & (until > eff)          # refreshes the channel
+                self.current[fresh] = val[fresh]
+                self.until[fresh] = until[fresh]
                 changed += int(due.sum())
-                eff = np.where(due, np.iinfo(np.int64).max, eff)
-                val = val.copy()
-            keep.append((eff, val))
+                if due.all():
+                    continue
+                eff = np.where(due, NEVER_NS, eff)
+            keep.append((eff, val, until))
         # drop entries whose channels have all been applied
-        self._pending = [(e, v) for e, v in keep if (e != np.iinfo(np.int64).max).any()]
+        self._pending = [(e, v, u) for e, v, u in keep if (e != NEVER_NS).any()]
         return changed
 
     def clear(self) -> None:
@@ -288,6 +313,10 @@ class GridSimConfig:
     inject_nan_seq : int        frame whose frequencies are replaced by NaN (-1: never); test hook
     inject_nan_invalid : bool   also mark that frame invalid in STAT (else STAT says "good")
     events : tuple of GridEvent  topology events (andes plant), see :func:`parse_event`
+    expiry_ramp_s : float       an EV set-point past its validity ramps to zero over this, s
+    absent_after : int          lock-step: a source (EV set-points, attack) that missed this many
+                                delivered frames in a row is not waited for until it answers again
+    pmu_faults : tuple of Fault  sync_loss / out_of_range / stale faults (evshield_base.faults)
     """
 
     frame_period_s: float = 0.01
@@ -299,6 +328,9 @@ class GridSimConfig:
     inject_nan_seq: int = -1
     inject_nan_invalid: bool = False
     events: tuple = ()
+    expiry_ramp_s: float = 0.5
+    absent_after: int = 3
+    pmu_faults: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "events", tuple(sorted(
@@ -324,6 +356,10 @@ class GridSimConfig:
             object.__setattr__(self, name, buses)
         if not self.ev_buses:
             raise GridSimError("ev_buses is empty")
+        if not (self.expiry_ramp_s >= 0 and np.isfinite(self.expiry_ramp_s)):
+            raise GridSimError(f"expiry_ramp_s must be >= 0, got {self.expiry_ramp_s}")
+        if self.absent_after < 1:
+            raise GridSimError(f"absent_after must be >= 1, got {self.absent_after}")
 
     @property
     def frame_period_ns(self) -> int:
@@ -342,11 +378,21 @@ class GridSimConfig:
 @dataclasses.dataclass
 class GridCounters:
     frames: int = 0                 # PMU frames produced
+    pmu_published: int = 0          # PMU messages published (copies and resends included)
     steps: int = 0                  # plant sub-steps (segments)
     ev_answers: int = 0             # applied set-point messages accepted
     attack_answers: int = 0
     late_inputs: int = 0            # inputs answering an earlier frame (after its deadline)
+    old_inputs: int = 0             # inputs not newer than one already taken (never used)
     rejected_inputs: int = 0        # wrong size / NaN / future frame
+    forged_refused: int = 0         # inputs with a wrong authenticity tag (counted by the node)
+    withheld_frames: int = 0        # frames not delivered on time (fault injection): no wait
+    absent_ev_frames: int = 0       # frames that went on without waiting for an absent CMS
+    absent_attack_frames: int = 0   # ... for an absent attacker
+    expired_ev_frames: int = 0      # frames with at least one EV set-point past its validity
+    sync_loss_frames: int = 0       # frames with injected PMU faults
+    out_of_range_frames: int = 0
+    stale_frames: int = 0
     missed_deadlines: int = 0       # frames that went on without all answers
     resent_frames: int = 0          # frames sent again after deadline_s without all answers
     nan_injected: int = 0
@@ -372,18 +418,44 @@ class GridSimCore:
         self.config = config
         self.gen_names = tuple(plant.gen_names)
         self.period_ns = config.frame_period_ns
-        self.ev = InputSchedule(2 * plant.n_ev, config.quantum_ns)
+        self.ev = InputSchedule(2 * plant.n_ev, config.quantum_ns, s_to_ns(config.expiry_ramp_s))
         self.attack = InputSchedule(plant.n_attack, config.quantum_ns)
         self.counters = GridCounters()
         #: Sequence number of the current frame (the one awaiting answers).
         self.seq = 0
         self._ev_answered = False
         self._attack_answered = False
+        self._withheld = False
+        self._newest_in = {"ev": -1, "attack": -1}      # newest seq taken per source
+        self._missing = {"ev": 0, "attack": 0}          # delivered frames in a row without it
         self._stat_good = np.zeros(len(self.gen_names), dtype=np.int64)
+        self._pmu_faults = list(config.pmu_faults)
+        self._sync_gens = {f.index: self._gen_indices(f) for f in self._pmu_faults
+                           if f.kind == "sync_loss"}
+        lag = max([int(round(f["offset_ms"] * 1e-3 * NS_PER_S / self.period_ns))
+                   for f in self._pmu_faults if f.kind == "sync_loss"] + [0])
+        self._past: list[tuple[int, np.ndarray]] = []     # (seq, values) of the last frames
+        self._lag = lag
+        self._frozen: dict[int, tuple[int, np.ndarray]] = {}   # stale fault -> (stamp, values)
         self._events = list(config.events)
         if self._events and not hasattr(plant, "apply_event"):
             raise GridSimError(f"{type(plant).__name__} has no topology events (use plant 'andes')")
         self.plant.set_inputs(self.ev.current, self.attack.current)
+
+    def _gen_indices(self, fault: Fault) -> np.ndarray:
+        idx = []
+        for g in fault["generators"]:
+            if isinstance(g, int):
+                ok = 0 <= g < len(self.gen_names)
+                i = g
+            else:
+                i = next((k for k, n in enumerate(self.gen_names) if n == g or _gen_name(n) == g), -1)
+                ok = i >= 0
+            if not ok:
+                raise GridSimError(f"fault {fault.index} (sync_loss): no generator {g!r} "
+                                   f"(generators: {', '.join(self.gen_names)})")
+            idx.append(i)
+        return np.array(sorted(set(idx)), dtype=int)
 
     @property
     def t_ns(self) -> int:
@@ -399,16 +471,46 @@ class GridSimCore:
         """``(seq, t_ns, f_hz (g,), stat (g,))`` of the current frame; counts it."""
         f = self.plant.freq_hz().astype(float, copy=True)
         stat = self._stat_good
+        t_ns = self.t_ns
+        if self._pmu_faults:
+            t_ns, f, stat = self._pmu_fault(f, stat)
         if self.seq == self.config.inject_nan_seq:
             f[:] = np.nan
             self.counters.nan_injected += 1
             if self.config.inject_nan_invalid:
                 stat = np.full_like(stat, STAT_PMU_ERROR)
         self.counters.frames += 1
-        return self.seq, self.t_ns, f, stat
+        return self.seq, t_ns, f, stat
+
+    def _pmu_fault(self, f: np.ndarray, stat: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+        """Apply the active PMU faults to the current frame's values (once per frame seq)."""
+        c, t_s, t_ns = self.counters, self.t_ns / NS_PER_S, self.t_ns
+        if self._lag:
+            if not self._past or self._past[-1][0] != self.seq:
+                self._past.append((self.seq, f.copy()))
+                del self._past[:-self._lag - 1]
+        for fault in self._pmu_faults:
+            if not fault.active(t_s):
+                continue
+            if fault.kind == "sync_loss":
+                g = self._sync_gens[fault.index]
+                lag = int(round(fault["offset_ms"] * 1e-3 * NS_PER_S / self.period_ns))
+                old = self._past[max(0, len(self._past) - 1 - lag)][1]
+                f[g] = old[g]
+                stat = stat.copy()
+                stat[g] |= STAT_SYNC_ERROR
+                c.sync_loss_frames += 1
+            elif fault.kind == "out_of_range":
+                f[:] = OUT_OF_RANGE_HZ
+                c.out_of_range_frames += 1
+            elif fault.kind == "stale":
+                t_ns, frozen = self._frozen.setdefault(fault.index, (t_ns, f.copy()))
+                f = frozen.copy()
+                c.stale_frames += 1
+        return t_ns, f, stat
 
     # ------------------------------------------------------------- inputs
-    def _offer(self, sched: InputSchedule, inp: PlantInput) -> bool:
+    def _offer(self, sched: InputSchedule, inp: PlantInput, source: str) -> bool:
         c = self.counters
         if inp.values.shape != (sched.n,) or inp.effect_ns.shape != (sched.n,):
             c.rejected_inputs += 1
@@ -419,16 +521,23 @@ class GridSimCore:
         if inp.seq > self.seq:
             c.rejected_inputs += 1      # answers a frame not yet published
             return False
+        if inp.seq <= self._newest_in[source]:
+            c.old_inputs += 1           # a repeat, or older than one already taken: never used
+            return False
+        self._newest_in[source] = inp.seq
+        self._missing[source] = 0
         late = inp.seq < self.seq
         if late:
             c.late_inputs += 1
         # nothing takes effect in the past: a late input takes effect now
-        sched.offer(np.maximum(inp.effect_ns, self.t_ns), inp.values)
+        eff = np.maximum(inp.effect_ns, self.t_ns)
+        until = None if inp.until_ns is None else inp.until_ns + (eff - inp.effect_ns)
+        sched.offer(eff, inp.values, until)
         return not late
 
     def offer_ev(self, inp: PlantInput) -> bool:
         """Queue applied EV set-points; True if they answer the current frame."""
-        ok = self._offer(self.ev, inp)
+        ok = self._offer(self.ev, inp, "ev")
         if ok:
             self.counters.ev_answers += 1
             self._ev_answered = True
@@ -436,15 +545,35 @@ class GridSimCore:
 
     def offer_attack(self, inp: PlantInput) -> bool:
         """Queue attack load; True if it answers the current frame."""
-        ok = self._offer(self.attack, inp)
+        ok = self._offer(self.attack, inp, "attack")
         if ok:
             self.counters.attack_answers += 1
             self._attack_answered = True
         return ok
 
+    @property
+    def withheld(self) -> bool:
+        """Was the current frame withheld (:meth:`withhold`)?"""
+        return self._withheld
+
+    def withhold(self) -> None:
+        """The current frame was not delivered on time (fault injection): nobody can answer it,
+        so the plant goes on without waiting."""
+        self._withheld = True
+        self.counters.withheld_frames += 1
+
+    def absent(self, source: str) -> bool:
+        """Has ``source`` ('ev' or 'attack') missed ``absent_after`` delivered frames in a row?"""
+        return self._missing[source] >= self.config.absent_after
+
     def answered(self, need_ev: bool = True, need_attack: bool = True) -> bool:
-        """Have the required answers to the current frame arrived?"""
-        return (self._ev_answered or not need_ev) and (self._attack_answered or not need_attack)
+        """Have the required answers to the current frame arrived?  An absent source (its node
+        died) and a withheld frame are not waited for."""
+        if self._withheld:
+            return True
+        ev = self._ev_answered or not need_ev or self.absent("ev")
+        attack = self._attack_answered or not need_attack or self.absent("attack")
+        return ev and attack
 
     # --------------------------------------------------------------- step
     def step(self, complete: bool = True) -> None:
@@ -458,8 +587,15 @@ class GridSimCore:
         """
         if self.done:
             raise GridSimError("the run is already at end_time_s")
-        if not complete:
-            self.counters.missed_deadlines += 1
+        c = self.counters
+        if not self._withheld:
+            for source, got in (("ev", self._ev_answered), ("attack", self._attack_answered)):
+                if not got:
+                    if self.absent(source):
+                        setattr(c, f"absent_{source}_frames", getattr(c, f"absent_{source}_frames") + 1)
+                    self._missing[source] += 1
+            if not complete:
+                c.missed_deadlines += 1
         t0 = self.t_ns
         t1 = t0 + self.period_ns
         while self._events and self._events[0].t_ns <= t0:
@@ -477,23 +613,28 @@ class GridSimCore:
             for tb in pts + [t1]:
                 self.ev.apply_until(t)
                 self.attack.apply_until(t)
-                ev_mws += self.ev.current * (tb - t)
+                ev_mws += self.ev.effective(t) * (tb - t)
                 att_mws += self.attack.current * (tb - t)
                 t = tb
             self.plant.set_inputs(ev_mws / self.period_ns, att_mws / self.period_ns)
             self.plant.advance(t1)
-            self.counters.steps += 1
+            c.steps += 1
         else:
+            expiring = self.ev.expired(t0 + self.period_ns)
             for tb in pts + [t1]:
                 ch = self.ev.apply_until(t) + self.attack.apply_until(t)
-                if ch:
-                    self.plant.set_inputs(self.ev.current, self.attack.current)
+                if ch or expiring:
+                    self.plant.set_inputs(self.ev.effective(t), self.attack.current)
                 self.plant.advance(tb)
-                self.counters.steps += 1
+                c.steps += 1
                 t = tb
+        if self.ev.expired(t0):
+            c.expired_ev_frames += 1
         self.seq += 1
         self._ev_answered = False
         self._attack_answered = False
+        self._withheld = False
         # inputs due exactly at the new frame time are in force for it
-        if self.ev.apply_until(t1) + self.attack.apply_until(t1) or averaged:
-            self.plant.set_inputs(self.ev.current, self.attack.current)
+        if (self.ev.apply_until(t1) + self.attack.apply_until(t1) or averaged
+                or self.ev.expired(t1 + self.period_ns)):
+            self.plant.set_inputs(self.ev.effective(t1), self.attack.current)

@@ -19,6 +19,8 @@ from evshield_base import contract as ct
 from rclpy.node import Node
 
 from evshield_base import rosnode as ru
+from evshield_base.auth import Authenticator
+from evshield_base.faults import PMU_KINDS, FaultSpecError, FrameFaults, faults_from_param
 from .core import AndesPlant, GridSimConfig, GridSimCore, GridSimError, LinearPlant
 
 PLANTS = ("andes", "linear")
@@ -60,7 +62,19 @@ class GridSimNode(Node):
         self.finish_linger_s = d("finish_linger_s", 0.5, "wall time between 'finished' and exit, s")
         self.status_period_s = d("status_period_s", 1.0, "sim time between run_status messages, s")
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
+        expiry_ramp_s = d("expiry_ramp_s", 0.5, "an EV set-point past its validity ramps to zero "
+                                                "over this, s")
+        absent_after = d("absent_after", 3, "lock-step: stop waiting for a source that missed this "
+                                            "many frames in a row (until it answers again)")
+        faults = d("faults", "", "injected faults, JSON list (evshield_base.faults); this node "
+                                 "applies PMU frame faults and sync_loss / out_of_range / stale")
+        faults_seed = d("faults_seed", 0, "seed of the fault injection")
 
+        try:
+            fault_list = faults_from_param(faults)
+        except FaultSpecError as exc:
+            raise GridSimError(str(exc)) from None
+        self.pmu_faults = FrameFaults(fault_list, "pmu", frame_period_s, faults_seed)
         if plant not in PLANTS:
             raise GridSimError(f"plant must be one of {PLANTS}, got {plant!r}")
         if not deadline_s > 0:
@@ -75,7 +89,9 @@ class GridSimNode(Node):
                                ev_buses=tuple(ev_buses),
                                attack_buses=tuple(attack_buses), inject_nan_seq=inject_nan_seq,
                                inject_nan_invalid=inject_nan_invalid,
-                               events=tuple(e for e in events if e.strip()))
+                               events=tuple(e for e in events if e.strip()),
+                               expiry_ramp_s=expiry_ramp_s, absent_after=absent_after,
+                               pmu_faults=tuple(f for f in fault_list if f.kind in PMU_KINDS))
         if plant == "linear":
             if not linear_model_path:
                 raise GridSimError("plant 'linear' needs linear_model_path")
@@ -93,6 +109,8 @@ class GridSimNode(Node):
         self.pub_pmu = ru.publisher(self, ct.PMU)
         self.pub_status = ru.publisher(self, ct.RUN_STATUS)
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
+        self.auth = {ct.EV_APPLIED.name: Authenticator(ct.EV_APPLIED.name),
+                     ct.ATTACK.name: Authenticator(ct.ATTACK.name)}
         ru.subscription(self, ct.EV_APPLIED, self.applied_callback)
         ru.subscription(self, ct.ATTACK, self.attack_callback)
         ru.subscription(self, ct.RUN_CONTROL, self.control_callback)
@@ -124,13 +142,19 @@ class GridSimNode(Node):
     # ----------------------------------------------------------- callbacks
     def applied_callback(self, msg) -> None:
         ru.trace("grid_applied_in", self.core.seq)
-        self._offer(msg, self.core.offer_ev, "applied set-points")
+        self._offer(msg, self.core.offer_ev, ct.EV_APPLIED.name)
 
     def attack_callback(self, msg) -> None:
         ru.trace("grid_attack_in", self.core.seq)
-        self._offer(msg, self.core.offer_attack, "attack input")
+        self._offer(msg, self.core.offer_attack, ct.ATTACK.name)
 
-    def _offer(self, msg, offer, what: str) -> None:
+    def _offer(self, msg, offer, topic: str) -> None:
+        if not self.auth[topic].check(msg):
+            self.core.counters.forged_refused += 1
+            self.get_logger().warning(f"{topic}: message with a wrong authenticity tag refused",
+                                      throttle_duration_sec=1.0)
+            return
+        what = topic
         try:
             inp = ct.unpack_plant_input(msg, names=False)
         except ct.ContractError as exc:
@@ -152,6 +176,7 @@ class GridSimNode(Node):
 
     def poll_callback(self) -> None:
         now = time.monotonic()
+        self._maybe_advance()             # every source absent: nothing else calls it
         if self.state == "waiting":
             if self._start_requested and self._graph_ready():
                 if self._ready_since is None:
@@ -187,6 +212,7 @@ class GridSimNode(Node):
 
     def diag_callback(self) -> None:
         counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq,
+                        **{f"pmu_{k}": v for k, v in self.pmu_faults.counters.items()},
                         **ru.matched_counters(self))
         st = ct.pack_status(self.get_name(), self.state, counters,
                             level=1 if self.core.counters.missed_deadlines else 0)
@@ -215,32 +241,47 @@ class GridSimNode(Node):
             self.advance(complete=True)
 
     def advance(self, complete: bool) -> None:
-        if self.core.done:
-            if not complete:
-                self.core.counters.missed_deadlines += 1
-            self.finish("finished")
-            return
-        t0 = time.monotonic()
-        try:
-            self.core.step(complete=complete)
-        except ValueError as exc:       # the plant failed (e.g. ANDES did not converge)
-            self.state = "failed"
-            self.exit_code = 2
-            self.publish_status(level=2, note=f"plant failed: {exc}")
-            self.get_logger().error(f"plant failed at t = {self.core.t_ns / ct.NS_PER_S:.3f} s: {exc}")
-            self._finished_at = time.monotonic()
-            return
-        self._frame_wall_s += time.monotonic() - t0
-        self._resends = 0
-        self.publish_frame()
-        if self.realtime and self.core.done:
-            self.finish("finished")
+        while True:
+            if self.core.done:
+                if not complete:
+                    self.core.counters.missed_deadlines += 1
+                self.finish("finished")
+                return
+            t0 = time.monotonic()
+            try:
+                self.core.step(complete=complete)
+            except ValueError as exc:       # the plant failed (e.g. ANDES did not converge)
+                self.state = "failed"
+                self.exit_code = 2
+                self.publish_status(level=2, note=f"plant failed: {exc}")
+                self.get_logger().error(f"plant failed at t = {self.core.t_ns / ct.NS_PER_S:.3f} s: {exc}")
+                self._finished_at = time.monotonic()
+                return
+            self._frame_wall_s += time.monotonic() - t0
+            self._resends = 0
+            self.publish_frame()
+            if self.realtime and self.core.done:
+                self.finish("finished")
+            # lock-step: a withheld frame reached nobody, so nobody answers it: go on now
+            if self.realtime or not self.core.withheld:
+                return
+            complete = True
 
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
         ru.trace("grid_pmu_out", seq)       # before packing and publishing: a hop includes them
-        self.pub_clock.publish(ct.pack_clock(t_ns, self._clock_msg))
-        self.pub_pmu.publish(ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg))
+        self.pub_clock.publish(ct.pack_clock(self.core.t_ns, self._clock_msg))
+        msg = ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg)
+        if self.pmu_faults:
+            out, on_time = self.pmu_faults.send(seq, msg)
+            if not on_time and not self.core.withheld:
+                self.core.withhold()
+            for m in out:
+                self.pub_pmu.publish(m)
+            self.core.counters.pmu_published += len(out)
+        else:
+            self.pub_pmu.publish(msg)
+            self.core.counters.pmu_published += 1
         self._frame_sent = time.monotonic()
         if seq % self.status_every == 0:
             self.publish_status()

@@ -34,7 +34,7 @@ import dataclasses
 
 import numpy as np
 
-from evshield_base.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu
+from evshield_base.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu, synced_mask
 
 
 class ObserverError(ValueError):
@@ -104,11 +104,13 @@ class ObserverCounters:
     rejected_nonfinite: int = 0
     rejected_range: int = 0
     rejected_size: int = 0
+    rejected_stale: int = 0      # stamp not newer than the last usable frame's
     stale_frames: int = 0        # frames older than the last processed one (ignored)
     skipped_frames: int = 0      # sequence gaps propagated open-loop
     missing_inputs: int = 0      # time updates without the command for that frame (held last)
     bad_inputs: int = 0          # commands with wrong size / NaN (ignored)
     resets: int = 0              # estimate overflowed and was reset to zero
+    unsynced_values: int = 0     # generator values left out (STAT sync-error bit)
 
 
 class StateObserver:
@@ -133,6 +135,7 @@ class StateObserver:
         self.counters = ObserverCounters()
         self._x_filt = np.zeros(matrices.n_states)   # x_hat[k|k] of the last processed frame
         self._last_seq: int | None = None            # that frame's seq
+        self._last_stamp_ns = -1                     # stamp of the last usable frame
         self._inputs: dict[int, np.ndarray] = {}     # seq -> u (m,)
         self._history = int(input_history)
         self.last_reject: FrameReject | None = None
@@ -163,6 +166,8 @@ class StateObserver:
         if self._last_seq is None or seq <= self._last_seq:
             return None
         prev = seq - 1
+        if prev != self._last_seq:
+            return None             # frame prev never came: nobody answered it
         return None if prev in self._inputs else prev
 
     def _u_for(self, seq: int) -> np.ndarray:
@@ -173,7 +178,8 @@ class StateObserver:
             return self._inputs[max(older)] if older else np.zeros(self.m.n_inputs)
         return u
 
-    def on_frame(self, seq: int, f_hz: np.ndarray, stat: np.ndarray) -> np.ndarray | None:
+    def on_frame(self, seq: int, f_hz: np.ndarray, stat: np.ndarray,
+                 stamp_ns: int | None = None) -> np.ndarray | None:
         """Process PMU frame ``seq``; return ``x_hat[seq|seq]`` (r,) or None if rejected.
 
         Parameters
@@ -184,6 +190,9 @@ class StateObserver:
             Absolute generator frequencies, Hz.
         stat : (p,) array
             STAT words.
+        stamp_ns : int, optional
+            Frame stamp, sim ns; a frame whose stamp is not newer than the last usable one's is
+            stale (a frozen PMU) and rejected.
         """
         c = self.counters
         c.frames += 1
@@ -201,6 +210,11 @@ class StateObserver:
         self._last_seq = seq
         f_hz = np.asarray(f_hz, dtype=float)
         reason = check_pmu(f_hz, stat, self.m.n_outputs, self.f_min_hz, self.f_max_hz)
+        if reason is None and stamp_ns is not None:
+            if stamp_ns <= self._last_stamp_ns:
+                reason = FrameReject.STALE
+            else:
+                self._last_stamp_ns = stamp_ns
         self.last_reject = reason
         if reason is not None:
             c.rejected += 1
@@ -210,12 +224,18 @@ class StateObserver:
                 c.rejected_nonfinite += 1
             elif reason is FrameReject.OUT_OF_RANGE:
                 c.rejected_range += 1
+            elif reason is FrameReject.STALE:
+                c.rejected_stale += 1
             else:
                 c.rejected_size += 1
             self._x_filt = x            # prediction only: no update from a bad frame
             return None
-        y = f_hz - NOMINAL_FREQ_HZ
-        x = x + self.m.M @ (y - self.m.C @ x)
+        innovation = (f_hz - NOMINAL_FREQ_HZ) - self.m.C @ x
+        synced = synced_mask(stat)
+        if not synced.all():            # unsynced generators are left out of the correction
+            c.unsynced_values += int(np.count_nonzero(~synced))
+            innovation = np.where(synced, innovation, 0.0)
+        x = x + self.m.M @ innovation
         if not np.all(np.isfinite(x)):   # overflow of a diverging estimate: restart, never publish NaN
             c.resets += 1
             self._x_filt = np.zeros(self.m.n_states)

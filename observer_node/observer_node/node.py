@@ -22,6 +22,7 @@ from evshield_base import contract as ct
 from rclpy.node import Node
 
 from evshield_base import rosnode as ru
+from evshield_base.auth import Authenticator
 from .core import ObserverError, ObserverMatrices, StateObserver
 from offline_synthesis.gainfile import load_gain_file
 
@@ -55,6 +56,7 @@ class ObserverNode(Node):
         self.answer = ru.FrameAnswer(ru.publisher(self, ct.STATE_ESTIMATE))
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         ru.subscription(self, ct.PMU, self.pmu_callback)
+        self.cmd_auth = Authenticator(ct.EV_COMMAND.name)
         ru.subscription(self, ct.EV_COMMAND, self.command_callback)
         self._msg = ct.msg_class(ct.STATE_ESTIMATE)()
         self._pending: ct.PmuFrame | None = None
@@ -89,6 +91,10 @@ class ObserverNode(Node):
 
     def command_callback(self, msg) -> None:
         ru.trace("obs_cmd_in", -1)
+        if not self.cmd_auth.check(msg):
+            self.get_logger().warning("EV command with a wrong authenticity tag refused",
+                                      throttle_duration_sec=1.0)
+            return
         try:
             cmd = ct.unpack_ev_command(msg, names=False)
         except ct.ContractError:
@@ -107,7 +113,7 @@ class ObserverNode(Node):
         if self._pending is not None:
             self._wait_timer.cancel()
         self._pending = None
-        x = self.core.on_frame(frame.seq, frame.f_hz, frame.stat)
+        x = self.core.on_frame(frame.seq, frame.f_hz, frame.stat, frame.stamp_ns)
         if x is None:
             reason = self.core.last_reject
             if reason is not None:
@@ -122,7 +128,8 @@ class ObserverNode(Node):
     def diag_callback(self) -> None:
         c = self.core.counters
         st = ct.pack_status(self.get_name(), "ok" if not c.rejected else "rejected frames",
-                            dict(vars(c), **ru.matched_counters(self)), level=1 if c.rejected or c.missing_inputs else 0)
+                            dict(vars(c), forged_refused=self.cmd_auth.refused,
+                                 **ru.matched_counters(self)), level=1 if c.rejected or c.missing_inputs else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._last_stamp_ns, [st]))
 
 

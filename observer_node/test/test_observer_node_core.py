@@ -90,8 +90,9 @@ def test_missing_command_holds_the_last_and_counts(setup):
     obs = StateObserver(m)
     obs.on_frame(0, np.full(10, 60.0), np.zeros(10))
     obs.on_command(0, np.ones(m.n_inputs))
-    assert obs.needs_input(2) == 1
+    assert obs.needs_input(2) is None          # frame 1 never came: nobody answers it
     obs.on_frame(1, np.full(10, 60.0), np.zeros(10))
+    assert obs.needs_input(2) == 1             # frame 1 came: its command should follow
     obs.on_frame(2, np.full(10, 60.0), np.zeros(10))
     assert obs.counters.missing_inputs == 1
     assert obs.on_frame(2, np.full(10, 60.0), np.zeros(10)) is None     # repeated frame
@@ -113,3 +114,22 @@ def test_gain_file_roundtrip_and_case_check(tmp_path, setup):
 def test_bad_matrices():
     with pytest.raises(ObserverError, match="do not fit"):
         ObserverMatrices.from_discrete(np.eye(2), np.ones((2, 1)), np.ones((3, 1)), np.ones((1, 2)))
+
+
+def test_unsynced_generators_are_left_out_of_the_correction_and_stale_frames_rejected(setup):
+    model, m = setup
+    a, b = StateObserver(m), StateObserver(m)
+    y = 60.0 + 0.01 * np.arange(m.n_outputs)
+    stat = np.zeros(m.n_outputs, dtype=np.int64)
+    stat[[2, 4]] = ct.STAT_SYNC_ERROR
+    wrong = y.copy()
+    wrong[[2, 4]] = 61.0                                      # unsynced values: ignored
+    xa = a.on_frame(0, wrong, stat, stamp_ns=0)
+    x_pred = np.zeros(m.n_states)
+    innov = (y - 60.0) - m.C @ x_pred
+    innov[[2, 4]] = 0.0
+    np.testing.assert_allclose(xa, x_pred + m.M @ innov, atol=1e-12)
+    assert a.counters.unsynced_values == 2
+    b.on_frame(0, y, np.zeros(m.n_outputs, dtype=np.int64), stamp_ns=0)
+    assert b.on_frame(1, y, np.zeros(m.n_outputs, dtype=np.int64), stamp_ns=0) is None
+    assert b.last_reject is ct.FrameReject.STALE and b.counters.rejected_stale == 1
