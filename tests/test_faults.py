@@ -1,32 +1,32 @@
-"""Faults on the full graph: an observer killed mid-run, an injected NaN PMU frame, a lost answer."""
+"""Faults on the full graph: killed nodes (the run goes on), an injected NaN PMU frame, a lost answer."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
+import pytest
 from itest_support import Bag, explain, run_evshield, scenario
 
 from evshield_base import contract
 
 
-def test_observer_killed_defender_holds_and_launcher_reports(tmp_path, domain_id, real_gains):
-    sc = scenario(domain_id, real_gains, faults__kill_node={"node": "observer", "at_s": 8.0})
+def test_observer_killed_defender_holds_then_ramps_and_the_run_goes_on(tmp_path, domain_id, real_gains):
+    sc = scenario(domain_id, real_gains,
+                  faults__inject=[{"kind": "kill", "node": "observer", "at_s": 8.0}])
     proc, run_dir = run_evshield(sc, tmp_path, "--quiet")
-    # the launcher stops the run and names the node, how it died and its last log lines
-    assert proc.returncode == 1, explain(proc, run_dir)
-    assert "node observer" in proc.stderr and "SIGKILL" in proc.stderr, proc.stderr
-    assert "last log lines" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) < 60
+    # killed on purpose: the run goes on to its end, and says what it did
+    assert proc.returncode == 0, explain(proc, run_dir)
     run = json.loads((run_dir / "run.json").read_text())
-    assert run["killed_on_purpose"] == "observer" and not run["ok"]
+    assert run["ok"] and run["ended_on_purpose"] == ["observer"] and run["died"] == []
+    fault = run["faults"][0]
+    assert fault["kind"] == "kill" and fault["node"] == "observer" and fault["pid"] > 0
+    t_kill = fault["injected_sim_s"]
+    assert 8.0 <= t_kill < 8.5
 
     bag = Bag(run_dir / "bag")
     cmds = bag.commands()
-    t_kill = run["fault"]["sim_s"]
-    assert 8.0 <= t_kill < 8.5
-    after = [c for c in cmds if c.stamp_ns / 1e9 > t_kill + 0.05]
-    assert len(after) > 50, "the graph stopped with the observer: nothing to judge"
+    assert cmds[-1].stamp_ns / 1e9 == pytest.approx(15.0), "the run did not reach its end"
     held = [i for i, c in enumerate(cmds) if c.stamp_ns / 1e9 >= t_kill
             and int(c.flags[0]) & contract.CMD_HOLD]
     assert held, "the defender never flagged HOLD after the observer died"
@@ -40,9 +40,75 @@ def test_observer_killed_defender_holds_and_launcher_reports(tmp_path, domain_id
         assert int(c.flags[0]) & contract.CMD_HOLD, f"frame {c.seq} not flagged HOLD"
     mags = np.array([np.abs(c.values).max() for c in tail])
     assert np.all(np.diff(mags) <= 1e-9), "the command grew after the observer died"
-    assert mags[-1] < 1e-9 or mags[-1] < mags[0]                  # ... then ramped down
+    assert mags[-1] < 1e-9                                        # ... then ramped to zero
     seq, _, f = bag.pmu()
-    assert np.all(np.isfinite(f)) and seq.max() > 850
+    assert np.all(np.isfinite(f)) and seq.max() == 1500
+
+
+def test_unplanned_death_of_a_node_is_named_and_the_run_goes_on(tmp_path, domain_id, real_gains):
+    """The attacker crashes (SIGKILL by PID from outside the launcher, as a crash would): the
+    plant stops waiting for it, the run goes to its end, and the launcher names the node and
+    fails the run."""
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from itest_support import subprocess_env
+    import yaml
+
+    sc = scenario(domain_id, real_gains)
+    path = tmp_path / "sc.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "evshield.cli", "run", str(path), "-o", str(run_dir),
+                             "--quiet"], env=subprocess_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+
+    def crash_attacker():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "run started" not in (
+                (run_dir / "logs" / "grid_sim.log").read_text(errors="replace")
+                if (run_dir / "logs" / "grid_sim.log").exists() else ""):
+            time.sleep(0.05)
+        time.sleep(1.0)
+        import psutil
+        for child in psutil.Process(proc.pid).children(recursive=True):
+            if "attacker_node.node" in " ".join(child.cmdline()):
+                child.send_signal(signal.SIGKILL)
+
+    t = threading.Thread(target=crash_attacker)
+    t.start()
+    out, err = proc.communicate(timeout=400)
+    t.join()
+    assert proc.returncode == 1, err
+    assert "node attacker" in err and "SIGKILL" in err and "went on to its end" in err, err
+    run = json.loads((run_dir / "run.json").read_text())
+    assert run["died"] == ["attacker"] and run["sim_s"] == pytest.approx(15.0)
+    assert int(run["counters"]["absent_attack_frames"]) > 0
+
+
+def test_killed_defender_lets_the_ev_set_points_expire(tmp_path, domain_id, real_gains):
+    sc = scenario(domain_id, real_gains,
+                  faults__inject=[{"kind": "kill", "node": "defender", "at_s": 8.0}])
+    proc, run_dir = run_evshield(sc, tmp_path, "--quiet")
+    assert proc.returncode == 0, explain(proc, run_dir)
+    run = json.loads((run_dir / "run.json").read_text())
+    t_kill = run["faults"][0]["injected_sim_s"]
+    bag = Bag(run_dir / "bag")
+    commanded = {c.seq for c in bag.commands()}
+    applied = bag.applied()
+    assert applied[-1].seq == 1500, "the run did not go on to its end"
+    alone = [a for a in applied if a.seq not in commanded]       # the CMS answering by itself
+    assert alone and alone[0].frame_stamp_ns / 1e9 - t_kill < 0.1
+    mags = np.array([np.abs(a.values).max() for a in alone])
+    assert mags[0] > 10 and np.all(np.diff(mags) <= 1e-9)
+    zero_at = next(a.frame_stamp_ns / 1e9 for a, m in zip(alone, mags) if m < 1e-9)
+    # validity 0.5 s after the last refresh, then a 0.5 s ramp (plus the frames until detection)
+    assert zero_at - t_kill <= 1.0 + 0.05, zero_at - t_kill
+    cms = run["node_counters"]["cms_ocpp_bridge"]
+    assert int(cms["stale_answers"]) >= len(alone) - 5 and int(cms["expired_answers"]) > 0
 
 
 def test_nan_frame_never_reaches_the_bridge_or_the_plant(tmp_path, domain_id, real_gains):

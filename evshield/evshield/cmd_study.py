@@ -1,4 +1,4 @@
-"""``evshield study cases|delays|all``: the paper's studies through the ROS graph, with a report."""
+"""``evshield study cases|delays|all|faults``: studies through the ROS graph, with a report."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     p = sub.add_parser("study", help="run a study through the ROS graph and write its report")
-    p.add_argument("which", choices=("cases", "delays", "all"),
+    p.add_argument("which", choices=("cases", "delays", "all", "faults"),
                    help="cases: case studies 1-4 and events; delays: Table 4 (attack 3 with "
                         "communication delays); all: every table and figure of the paper "
                         "(Tables 2-4, Figs. 3, 23, 26, uncertainty, clustering, threshold, "
-                        "operating points, EV range and cost) and both of the above")
+                        "operating points, EV range and cost) and both of the above; faults: "
+                        "the fault matrix injected into the running graph (evshield.study_faults)")
     p.add_argument("--quick", action="store_true",
                    help="a subset of 15 s runs (cases, delays: attacks 1 and 3 / the mixed "
                         "controller at 0 and 10 ms; all: one row of every family, 1 day of "
@@ -26,6 +27,13 @@ def add_parser(sub) -> None:
     p.add_argument("--base", default="scenarios/cases/base.yaml",
                    help="the common scenario the rows override (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress line")
+    p.add_argument("--work", default=None,
+                   help="faults: folder of the rows' runs and bags (default runs/faults-<date>)")
+    p.add_argument("--reuse", action="store_true",
+                   help="faults: judge rows whose finished run is already in --work again "
+                        "instead of running them")
+    p.add_argument("--domain-id", type=int, default=44,
+                   help="faults: ROS_DOMAIN_ID of the runs (default %(default)s)")
     p.set_defaults(func=main)
 
 
@@ -36,6 +44,17 @@ def main(args) -> int:
     default = f"reports/{today}" if args.which == "all" else f"reports/{today}-{args.which}"
     out_dir = Path(args.out or default).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    if args.which == "faults":
+        from .study_faults import run_study
+
+        if not 0 <= args.domain_id <= 101:
+            raise ValueError(f"--domain-id must be in 0..101, got {args.domain_id}")
+        work = Path(args.work or f"runs/faults-{today}{'-quick' if args.quick else ''}").resolve()
+        report, ok = run_study(out_dir, work, args.quick, args.only, args.domain_id,
+                               progress=not args.quiet, reuse=args.reuse)
+        print(report)
+        print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
+        return 0 if ok else 1
     base = st.base_scenario(Path(args.base))
     if args.which == "all":
         from .study_all import run_all

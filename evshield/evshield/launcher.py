@@ -107,9 +107,10 @@ class NodeProcess:
         self.proc: subprocess.Popen | None = None
         self.expected_exit = False
 
-    def start(self) -> None:
+    def start(self, append: bool = False) -> None:
+        """Start the process (``append``: a restart, its output goes on in the same log)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        log = open(self.log_path, "wb")
+        log = open(self.log_path, "ab" if append else "wb")
         try:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,

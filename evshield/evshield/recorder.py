@@ -26,11 +26,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from evshield_base import contract as ct
 from evshield_base import rosnode as ru
-from evshield_base.rosnode import make_executor, spin_until_shutdown
+from evshield_base.auth import Authenticator
+from evshield_base.rosnode import make_executor
+from rclpy.serialization import deserialize_message
 
 from .recorder_core import BagWriter, qos_profile_dict
 
 NODE_NAME = "evshield_recorder"
+SIGNED_TOPICS = (ct.EV_COMMAND.name, ct.EV_APPLIED.name, ct.ATTACK.name)
+"""Control topics whose messages carry an authenticity tag (:mod:`evshield_base.auth`)."""
+FORGED_SUFFIX = "/forged"
+"""A message with a wrong tag is recorded on ``<topic>/forged``."""
 
 
 def message_class(msgtype: str):
@@ -85,6 +91,8 @@ class RecorderNode(Node):
         self.declare_parameter("depth", 1000)              # subscription queue depth
         self.declare_parameter("compression", "zstd")
         self.declare_parameter("diag_period_s", 1.0)     # wall time between /diagnostics, s
+        self.declare_parameter("faults", "")               # the run's injected faults (JSON), kept
+        self.declare_parameter("faults_seed", 0)           # in the bag's metadata
         self.add_on_set_parameters_callback(self.on_set_parameters_callback)
 
         gp = self.get_parameter
@@ -94,7 +102,10 @@ class RecorderNode(Node):
         self.writer = BagWriter(
             gp("output").value, chunk_size=int(gp("chunk_size").value),
             flush_period_ns=int(gp("flush_period_s").value * 1e9),
-            compression=gp("compression").value, custom={"recorder": NODE_NAME})
+            compression=gp("compression").value,
+            custom={"recorder": NODE_NAME, **({"faults": gp("faults").value,
+                                              "faults_seed": str(gp("faults_seed").value)}
+                                             if gp("faults").value else {})})
         self.subs = {}
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         self.create_timer(float(gp("diag_period_s").value), self.diag_callback,
@@ -142,16 +153,33 @@ class RecorderNode(Node):
         """Its reader-side match counts, so the launcher starts only when the bag will get
         every message (every second, and at once when a match changes)."""
         counters = dict(topics=len([s for s in self.subs.values() if s is not None]),
+                        forged_recorded=sum(self.writer.topics[t + FORGED_SUFFIX].count
+                                            for t in SIGNED_TOPICS
+                                            if t + FORGED_SUFFIX in self.writer.topics),
                         **ru.matched_counters(self))
         self.pub_diag.publish(ct.pack_diagnostics(time.time_ns(), [
             ct.pack_status(NODE_NAME, "recording", counters)]))
 
     def _make_callback(self, topic: str):
         write = self.writer.write
+        if topic not in SIGNED_TOPICS or not Authenticator(topic).enabled:
+            def message_callback(data: bytes) -> None:
+                write(topic, data, time.time_ns())
+            return message_callback
+        # a control topic of a run with a key: a message with a wrong tag (a forger's) is kept
+        # too, on '<topic>/forged', so readers of the contract topics see the genuine traffic
+        auth, cls = Authenticator(topic), ct.msg_class(ct.EV_COMMAND)
+        quarantine = topic + FORGED_SUFFIX
 
-        def message_callback(data: bytes) -> None:
-            write(topic, data, time.time_ns())
-        return message_callback
+        def signed_callback(data: bytes) -> None:
+            now = time.time_ns()
+            if auth.check(deserialize_message(data, cls)):
+                write(topic, data, now)
+                return
+            if quarantine not in self.writer.topics:
+                self.writer.add_topic(quarantine, "sensor_msgs/msg/JointState", [])
+            write(quarantine, data, now)
+        return signed_callback
 
     def flush_callback(self):
         self.writer.flush()
@@ -160,16 +188,44 @@ class RecorderNode(Node):
         self.writer.close()
 
 
+def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
+                   drain_max_s: float = 3.0) -> None:
+    """Spin until SIGINT / SIGTERM, then keep taking what is still queued (until no message
+    came for ``drain_quiet_s``, at most ``drain_max_s``), so a stopped recorder keeps every
+    message published before its stop."""
+    import signal
+
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+        count = lambda: sum(t.count for t in node.writer.topics.values())  # noqa: E731
+        last, t_last = count(), time.monotonic()
+        t0 = t_last
+        while rclpy.ok() and time.monotonic() - t_last < drain_quiet_s and time.monotonic() - t0 < drain_max_s:
+            executor.spin_once(timeout_sec=0.05)
+            if count() != last:
+                last, t_last = count(), time.monotonic()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(args=None):
-    import os
     import sys
-    rclpy.init(args=args)
+
+    from rclpy.signals import SignalHandlerOptions
+
+    # the recorder handles SIGINT / SIGTERM itself: it drains its queues before closing the bag
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = RecorderNode()
         executor = make_executor()
         executor.add_node(node)
-        spin_until_shutdown(executor)
+        spin_and_drain(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError, RuntimeError) as exc:

@@ -63,6 +63,7 @@ class RunGraph:
         self.counters: dict[str, str] = {}
         self.matched: dict[str, dict[str, int]] = {}   # node -> {topic: matched subscriptions}
         self.matched_pubs: dict[str, dict[str, int]] = {}  # node -> {topic: matched publishers}
+        self.diagnostics: dict[str, dict[str, str]] = {}   # node -> its last /diagnostics values
         self.control_pub = self.node.create_publisher(
             contract.msg_class(contract.RUN_CONTROL), contract.RUN_CONTROL.name,
             contract.qos_profile(contract.RUN_CONTROL))
@@ -89,6 +90,7 @@ class RunGraph:
 
         for st in msg.status:
             name, _, _, values = contract.unpack_status(st)
+            self.diagnostics[name] = values
             for key, table in ((MATCHED_KEY, self.matched), (MATCHED_PUBS_KEY, self.matched_pubs)):
                 counts = {k[len(key):]: int(v) for k, v in values.items()
                           if k.startswith(key) and v.isdigit()}
@@ -146,12 +148,14 @@ class RunGraph:
 
     def wait_ready(self, expected: dict[str, tuple[int, int]], timeout_s: float,
                    check: Callable[[], None] | None = None,
-                   reporting: set[str] | frozenset = frozenset()) -> float:
+                   reporting: set[str] | frozenset = frozenset(),
+                   exclusive: dict[str, tuple[int, int]] | None = None) -> float:
         """Spin until every topic has its expected endpoint counts; returns seconds waited.
 
         Every writer of an expected topic, and every reader among ``reporting`` (the run's
         own ROS node names), must also report its own match counts on /diagnostics.
-        ``check`` is called on every turn (it raises to abort, e.g. when a
+        ``exclusive`` (default ``expected``) bounds the publishers of the single-writer
+        topics (:meth:`check_exclusive`).  ``check`` is called on every turn (it raises to abort, e.g. when a
         node process died).
 
         Raises
@@ -164,7 +168,7 @@ class RunGraph:
             if check:
                 check()
             if not self.missing(expected, reporting):
-                self.check_exclusive(expected)
+                self.check_exclusive(exclusive or expected)
                 return time.monotonic() - t0
             if time.monotonic() - t0 > timeout_s:
                 raise GraphTimeout("the nodes did not all connect within "

@@ -52,7 +52,11 @@ Schema (every key optional except where marked; defaults shown by
       include_private: false     # with time_of_day_h: count private (home) EVCSs too
     faults:
       nan_frame_s: null          # a PMU frame at this time carries NaN (test hook)
-      kill_node: null            # {node: observer, at_s: 10.0}: SIGKILL that node (test hook)
+      seed: 0                    # seed of the random fault choices
+      inject: []                 # faults injected into the running graph, e.g.
+                                 #   - {kind: loss, topic: pmu, percent: 5}
+                                 #   - {kind: kill, node: defender, at_s: 10, restart_after_s: 2}
+                                 # kinds and keys: evshield_base.faults (README "Faults")
     metrics:
       window_start_s: null       # start of the mean-|Δf| window (null = attack start)
     nodes:                       # extra ROS parameters per node, passed through verbatim
@@ -179,14 +183,12 @@ def _mapping(key: str, v: Any):
     return dict(v)
 
 
-def _kill(key: str, v: Any):
-    if v is None:
-        return None
-    if not isinstance(v, dict) or set(v) - {"node", "at_s"} or "node" not in v:
-        raise ScenarioError(f"{key}: expected {{node: <name>, at_s: <time>}}, got {v!r}")
-    _choice(*NODE_ROLES)(f"{key}.node", v["node"])
-    at = _num(0.0)(f"{key}.at_s", v.get("at_s", 0.0))
-    return {"node": v["node"], "at_s": at}
+def _faults(key: str, v: Any):
+    from evshield_base.faults import FaultSpecError, parse_faults
+    try:   # kept as plain mappings (complete, validated), so the scenario dumps to YAML
+        return [{"kind": f.kind, **f.keys} for f in parse_faults(v or [], where=key)]
+    except FaultSpecError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _path(key: str, v: Any):
@@ -259,7 +261,9 @@ FIELDS: tuple[Field, ...] = (
           "EV capacity per bus from the fleet model at this hour (null = ev.fleet_mw by load)"),
     Field("ev.include_private", False, _bool, "with ev.time_of_day_h: private EVCSs count too"),
     Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
-    Field("faults.kill_node", None, _kill, "SIGKILL a node at a sim time: {node, at_s}"),
+    Field("faults.seed", 0, _int(0, 2**31 - 1), "seed of the random fault choices"),
+    Field("faults.inject", [], _faults, "faults injected into the running graph (list; kinds and "
+          "keys in evshield_base.faults)"),
     Field("metrics.window_start_s", None, _num(0.0, allow_none=True),
           "mean-|Δf| window start (null = attack start)"),
     *(Field(f"nodes.{r}", {}, _mapping, f"extra ROS parameters of {r}") for r in NODE_ROLES),
@@ -302,6 +306,12 @@ class Scenario:
     @property
     def name(self) -> str:
         return self.values["name"]
+
+    @property
+    def faults(self) -> tuple:
+        """``faults.inject`` as :class:`evshield_base.faults.Fault` objects."""
+        from evshield_base.faults import parse_faults
+        return parse_faults(self.values["faults.inject"])
 
     def resolve(self, key: str) -> Path:
         """The path of ``key`` (``package://`` or relative to :attr:`base_dir`)."""
@@ -395,11 +405,17 @@ def from_dict(data: Any, source: Path | None = None, base_dir: Path | None = Non
     if values["attack.type"] != "none" and values["attack.start_s"] >= values["duration_s"]:
         raise ScenarioError(f"{label}: attack.start_s ({values['attack.start_s']:g}) is not before "
                             f"duration_s ({values['duration_s']:g})")
-    kill = values["faults.kill_node"]
     if values["attack.stop_s"] is not None and values["attack.stop_s"] <= values["attack.start_s"]:
         raise ScenarioError(f"{label}: attack.stop_s is not after attack.start_s")
-    if kill and kill["at_s"] >= values["duration_s"]:
-        raise ScenarioError(f"{label}: faults.kill_node.at_s is not before duration_s")
+    from evshield_base.faults import parse_faults
+    for f in parse_faults(values["faults.inject"]):
+        where = f"{label}: faults.inject[{f.index}] ({f.kind})"
+        if f.start_s >= values["duration_s"]:
+            raise ScenarioError(f"{where}: starts at {f.start_s:g} s, not before duration_s")
+        if f.kind == "stall" and values["ros.mode"] != "realtime":
+            raise ScenarioError(f"{where}: a plant stall needs ros.mode realtime")
+        if f.kind == "kill" and f["node"] == "grid_sim" and f["restart_after_s"] is not None:
+            raise ScenarioError(f"{where}: the plant cannot be restarted (its state would be lost)")
     base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
     return Scenario(values, source, base)
 
@@ -434,6 +450,27 @@ def gain_file_exists(p: Path) -> bool:
     return p.exists() or any(p.with_name(p.name + ext).exists() for ext in (".npz", ".json"))
 
 
+def _check_fault_generators(sc: Scenario, model_path: Path) -> None:
+    """sync_loss faults name generators of the plant (checked against the linear model's outputs;
+    the nonlinear plant checks them when it starts)."""
+    faults = [f for f in sc.faults if f.kind == "sync_loss"]
+    if not faults:
+        return
+    import re
+
+    from offline_synthesis.linear import LinearModel
+    try:
+        outputs = list(LinearModel.load(model_path).output_names)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ScenarioError(f"{sc.source}: plant.model: {model_path} is not a LinearModel: {exc}") from None
+    names = {re.sub(r"^df_(.+)_Hz$", r"\1", n) for n in outputs} | set(outputs)
+    for f in faults:
+        for g in f["generators"]:
+            if isinstance(g, int) and not 0 <= g < len(outputs) or isinstance(g, str) and g not in names:
+                raise ScenarioError(f"{sc.source}: faults.inject[{f.index}].generators: no generator "
+                                    f"{g!r} (the plant has {', '.join(sorted(names - set(outputs)))})")
+
+
 def check_scenario_files(sc: Scenario) -> None:
     """Fail with one line when a referenced file is missing or the attack is not implemented."""
     try:
@@ -447,6 +484,7 @@ def check_scenario_files(sc: Scenario) -> None:
         p = sc.resolve("plant.model")
         if not p.is_file():
             raise ScenarioError(f"{sc.source}: plant.model: {p} does not exist")
+        _check_fault_generators(sc, p)
     elif sc["plant.case"]:
         p = sc.resolve("plant.case")
         if not p.is_file():

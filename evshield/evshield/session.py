@@ -12,8 +12,12 @@ Sequence of :func:`run_once`:
    sleeps) -- the plant additionally waits for its own matched PMU
    subscribers -- then latch ``start`` on ``/evshield/run_control``;
 4. follow ``/clock`` and ``/evshield/run_status`` until the plant reports
-   ``finished`` (it has reached ``duration_s``); any node that exits before
-   that stops the run with its name and last log lines;
+   ``finished`` (it has reached ``duration_s``), applying the process faults
+   of ``faults.inject`` on the way (:mod:`evshield.fault_driver`).  If the
+   plant or the recorder exits before that, the run stops with its name and
+   last log lines; the other nodes' consumers have a safe state, so the run
+   goes on to its end without them (and fails at the end, naming them,
+   unless a fault ended them on purpose);
 5. shut down: plant first, the other nodes, the recorder last (SIGINT, then
    SIGTERM, then SIGKILL, by PID); remove the Fast DDS shared-memory files
    of killed participants;
@@ -35,6 +39,7 @@ import yaml
 
 from evshield_base import contract
 from . import install_tree
+from .fault_driver import SURVIVABLE, FaultDriver
 from .launcher import LaunchError, NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
 from .scenario import Scenario
 
@@ -76,6 +81,8 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     nan_seq = -1
     if sc["faults.nan_frame_s"] is not None:
         nan_seq = int(round(sc["faults.nan_frame_s"] / period))
+    from evshield_base.faults import faults_json
+    faults = {"faults": faults_json(sc.faults), "faults_seed": sc["faults.seed"]}
     grid = {
         "plant": sc["plant.type"],
         "pss": sc["plant.pss"],
@@ -92,9 +99,11 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         "min_subscribers": len(PMU_SUBSCRIBERS),
         "exit_on_finish": True,
         "status_period_s": 0.25,        # launcher progress and fault timing follow the status
+        **faults,
     }
     observer = {"gain_file": gain, "frame_period_s": period}
-    defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"]}
+    defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"],
+                **faults}
     if (sc["plant.type"] == "andes" and defender_enabled and sc["controller.enabled"]
             and sc["controller.case_check"]):
         # the gain must be for the case in use: the observer refuses another one
@@ -129,7 +138,7 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         cap = fleet_capacity_mw(sc["ev.time_of_day_h"], sc["ev.include_private"], sc["uncertainty.seed"])
         for p in (defender, cms):
             p["ev_capacity_mw"] = p["ev_capacity_mvar"] = cap
-    recorder = {"output": str(bag_dir)}
+    recorder = {"output": str(bag_dir), **(faults if sc.faults else {})}
     out = {"grid_sim": grid, "observer": observer, "defender": defender,
            "cms_ocpp_bridge": cms, "attacker": attacker, "recorder": recorder}
     for role in out:
@@ -164,7 +173,7 @@ def write_params_file(path: Path, params: dict) -> Path:
 
 # --------------------------------------------------------------------------- graph
 
-PMU_SUBSCRIBERS = ("observer", "defender", "attacker", "recorder")
+PMU_SUBSCRIBERS = ("observer", "defender", "cms_ocpp_bridge", "attacker", "recorder")
 
 
 def expected_graph() -> dict[str, tuple[int, int]]:
@@ -324,7 +333,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     run_dir = Path(run_dir)
     bag_dir = run_dir / "bag"
     params = node_parameters(sc, bag_dir.resolve(), defender_enabled)
-    env = ros_env(sc["ros.domain_id"])
+    from evshield_base.auth import KEY_ENV, new_key
+    env = ros_env(sc["ros.domain_id"], extra={KEY_ENV: new_key()})   # never written to a file
     if from_install is not None:
         env = install_tree.install_env(from_install, env)
     specs = []
@@ -343,30 +353,46 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     prog = Progress(label, sc["duration_s"], enabled=progress)
     graph = RunGraph(sc["ros.domain_id"])
     error, ready_s, t_start, wall = "", 0.0, None, 0.0
-    kill = sc["faults.kill_node"]
-    killed_on_purpose: str | None = None
-    fault: dict | None = None
+    driver = FaultDriver(sc.faults, group, python=python, note=prog.note)
     failure_seen: float | None = None
     failure_sim = 0.0
     expected = expected_graph()
+    # a restarted node, or a forger, is one more publisher on its topic (a dead participant
+    # stays in discovery until its lease ends)
+    exclusive = dict(expected)
+    for topic, role in ((contract.EV_COMMAND.name, "defender"), (contract.PMU.name, "grid_sim")):
+        extra = driver.restarts(role) + driver.forged_topics.count(topic.rsplit("/", 1)[-1])
+        exclusive[topic] = (expected[topic][0] + extra, expected[topic][1])
     last_exclusive = 0.0
+    survivors_dead: dict[str, str] = {}      # role -> how it ended (the run went on)
+    started = False
 
     def check_alive():
         dead = [n for n in group.dead() if not (n.name == "grid_sim" and graph.state == "finished"
                                                and n.poll() == 0)]
+        if started:
+            for n in [n for n in dead if n.name in SURVIVABLE]:
+                if n.name not in survivors_dead:
+                    survivors_dead[n.name] = n.describe_exit()
+                    prog.note(f"node {n.name} {describe_returncode(n.poll())} at t = "
+                              f"{graph.sim_ns / 1e9:.2f} s; the run goes on without it")
+                n.expected_exit = True
+            dead = [n for n in dead if n.name not in SURVIVABLE]
         if dead:
             raise LaunchError("\n".join(n.describe_exit() for n in dead))
 
     try:
         group.start()
+        driver.start_forgers()
         prog.note(f"started {len(specs)} processes in ROS domain {sc['ros.domain_id']} "
                   f"(logs in {run_dir / 'logs'})")
         ready_s = graph.wait_ready(expected, sc["ros.startup_timeout_s"], check_alive,
-                                   reporting=set(ROS_NODE_NAMES.values()))
+                                   reporting=set(ROS_NODE_NAMES.values()), exclusive=exclusive)
         graph.wait_state({"waiting", "running", "finished"}, sc["ros.startup_timeout_s"],
                          check_alive)
         prog.note(f"graph connected after {ready_s:.2f} s; starting")
         graph.send("start")
+        started = True
         t_start = time.monotonic()
         prog.start()
         while True:
@@ -374,19 +400,11 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
             prog.update(graph.sim_ns / 1e9)
             if on_tick:
                 on_tick(graph, group)
-            if kill and killed_on_purpose is None and graph.sim_ns / 1e9 >= kill["at_s"]:
-                victim = group[kill["node"]]
-                fault = {"node": victim.name, "pid": victim.pid, "sim_s": graph.sim_ns / 1e9,
-                         "wall_ns": time.time_ns()}
-                victim.signal(signal.SIGKILL)
-                victim.wait(2.0)
-                killed_on_purpose = kill["node"]
-                prog.note(f"fault injection: killed {victim.name} (pid {victim.pid}) at "
-                          f"t = {graph.sim_ns / 1e9:.2f} s")
-            if graph.state in ("finished", "failed"):
-                break
+            driver.tick(graph.sim_ns / 1e9)
+            if graph.state in ("finished", "failed") or "grid_sim" in driver.on_purpose:
+                break                                  # (a killed plant ends the run)
             if time.monotonic() - last_exclusive > 0.5:
-                graph.check_exclusive(expected)        # another run joined the domain?
+                graph.check_exclusive(exclusive)       # another run joined the domain?
                 last_exclusive = time.monotonic()
             try:
                 check_alive()
@@ -403,6 +421,13 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                       or time.monotonic() - failure_seen > 4 * sc["ros.failure_grace_s"] + 5.0):
                     break
         wall = time.monotonic() - t_start
+        if sc.faults:       # the nodes' final counters (diagnostics come every diag_period_s)
+            t_end = time.monotonic()
+            while time.monotonic() - t_end < 1.2:
+                graph.spin(0.05)
+        if survivors_dead and not error:
+            error = "\n".join(f"(the run went on to its end without it) {text}"
+                              for text in survivors_dead.values())
         if graph.state == "failed" and not error:
             error = (f"the plant reported failure: {graph.counters.get('note', '')}".strip() +
                      "\n" + group["grid_sim"].describe_exit())
@@ -435,9 +460,22 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
         "argv": {n.name: n.spec.argv for n in group},
         "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
-        "killed_on_purpose": killed_on_purpose, "fault": fault, "domain_id": sc["ros.domain_id"],
-        "defender_enabled": defender_enabled}, indent=2) + "\n", encoding="utf-8")
+        "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),
+        "died": sorted(survivors_dead), "node_counters": graph.diagnostics,
+        "forged_refused": forged_refused(graph.diagnostics),
+        "domain_id": sc["ros.domain_id"], "defender_enabled": defender_enabled},
+        indent=2) + "\n", encoding="utf-8")
     return outcome
+
+
+def forged_refused(diagnostics: dict[str, dict[str, str]]) -> dict[str, int]:
+    """{node: messages it refused for a wrong authenticity tag} from the last diagnostics."""
+    out = {}
+    for node, values in diagnostics.items():
+        v = values.get("forged_refused")
+        if v is not None and v.isdigit():
+            out[node] = int(v)
+    return out
 
 
 def describe_exits(outcome: RunOutcome) -> str:

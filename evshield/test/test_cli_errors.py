@@ -27,11 +27,16 @@ CASES = [
     ("s.yaml", "plant: {model: nowhere.npz}", "plant.model:"),
     ("s.yaml", "attack: {type: dynamic}\nnodes: {attacker: {lambda_att: 50.0}}",
      "attack: frequency-feedback attack design failed"),
+    ("s.yaml", "faults: {inject: [{kind: loss, percent: 500}]}",
+     "faults.inject[0].percent: 500 is outside [0.0, 100.0]"),
+    ("s.yaml", "faults: {inject: [{kind: sync_loss, generators: [G99], from_s: 1}]}",
+     "no generator 'G99'"),
 ]
 
 
 @pytest.mark.parametrize("name,text,message", CASES,
-                         ids=["missing", "yaml", "key", "domain", "model", "unreachable-attack"])
+                         ids=["missing", "yaml", "key", "domain", "model", "unreachable-attack",
+                              "fault-key", "fault-generator"])
 def test_run_bad_scenario(tmp_path, name, text, message):
     if text is not None:
         (tmp_path / name).write_text(text)

@@ -43,8 +43,16 @@ BAD = [
     ({"delays": {"type": "gaussian", "mean_ms": 5, "max_ms": 2}}, r"max_ms is below"),
     ({"compare_no_mitigation": "yes"}, r"compare_no_mitigation: expected true or false"),
     ({"name": "a b"}, r"name: 'a b' is not allowed"),
-    ({"faults": {"kill_node": {"node": "nobody"}}}, r"faults.kill_node.node: expected one of"),
-    ({"faults": {"kill_node": {"node": "observer", "at_s": 99}}}, r"kill_node.at_s is not before"),
+    ({"faults": {"inject": [{"kind": "kill", "node": "nobody", "at_s": 1}]}},
+     r"faults.inject\[0\].node: 'nobody' is not one of"),
+    ({"faults": {"inject": [{"kind": "kill", "node": "observer", "at_s": 99}]}},
+     r"faults.inject\[0\] \(kill\): starts at 99 s, not before duration_s"),
+    ({"faults": {"inject": [{"kind": "loss", "percent": 101}]}}, r"percent: 101 is outside"),
+    ({"faults": {"inject": [{"kind": "loss"}]}}, r"faults.inject\[0\].percent: required"),
+    ({"faults": {"inject": [{"kind": "teleport"}]}}, r"unknown kind 'teleport'"),
+    ({"faults": {"inject": [{"kind": "loss", "percent": 5, "colour": 1}]}}, r"unknown key\(s\) colour"),
+    ({"faults": {"inject": [{"kind": "stall", "at_s": 1, "duration_s": 2}]}}, r"needs ros.mode realtime"),
+    ({"faults": {"inject": {"kind": "loss"}}}, r"expected a list of faults"),
     ({"nodes": {"defender": {"x": {"y": 1}}}}, r"nodes.defender.x: a ROS parameter must be"),
     ([1, 2], r"expected a mapping at the top level"),
 ]
@@ -113,7 +121,7 @@ def test_node_parameters(tmp_path):
 
 def test_expected_graph_covers_the_data_flow():
     g = expected_graph()
-    assert g["/evshield/pmu"] == (1, 4) and g["/evshield/ev_command"] == (1, 3)
+    assert g["/evshield/pmu"] == (1, 5) and g["/evshield/ev_command"] == (1, 3)
     assert all(pub >= 1 and sub >= 1 for pub, sub in g.values())
     assert g["/clock"] == (1, 1)          # the recorder; the launcher follows the run status
 
