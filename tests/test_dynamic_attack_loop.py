@@ -39,7 +39,7 @@ def test_defended_grid_is_stable_under_the_dynamic_attack(attacks, real_gains, g
     own, att = atk[which]
     g = load_gain_file(GAIN_FILE.with_name(gain))
     dt = float(g.frame_period_s)
-    F = discrete_loop_matrix(own, g.reduced_model(), g.K, g.L, dt)
+    F = discrete_loop_matrix(own, g.observer_model(), g.K, g.L, dt)
     Bw, Cy = sampled_io(own, F.shape[0], dt)
     attacked = F - Bw @ att.K @ Cy                       # w_k = -K_att df_k, held over the frame
     radius = np.max(np.abs(np.linalg.eigvals(attacked)))

@@ -46,6 +46,12 @@ def add_parser(sub) -> None:
     p.add_argument("--pmu-noise-hz", type=float, default=1e-3,
                    help="PMU frequency noise (rms) of the observer weight R = noise^2 I, Hz "
                         "(default 0.001; smaller = faster observer)")
+    p.add_argument("--q-d", type=float, default=3000.0,
+                   help="observer weight of the load-disturbance state (Q = diag(I, Q_D); "
+                        "default 3000; larger = faster estimate)")
+    p.add_argument("--no-disturbance-observer", action="store_true",
+                   help="plain observer: no load-disturbance state, the EVs do not cancel the "
+                        "estimated imbalance (u = K x_hat on the reduced state only)")
     p.add_argument("--design", choices=("continuous", "sampled", "both"), default="continuous",
                    help="continuous-time LMIs (default), or the sampled loop: discrete-time LMIs "
                         "at the frame period (delta form, Clarabel, 4-5 min per design; h2 and "
@@ -131,6 +137,7 @@ def main(args) -> int:
     _number("--r-rel", args.r_rel, positive=True)
     _number("--pmu-noise-hz", args.pmu_noise_hz, positive=True)
     _number("--lam", args.lam, positive=False)
+    _number("--q-d", args.q_d, positive=True)
     if not 0 <= _number("--eps", args.eps, positive=False) < 1:
         raise ValueError(f"--eps must be below 1, got {args.eps}")
     weights = DEFAULT_WEIGHTS
@@ -170,6 +177,8 @@ def main(args) -> int:
                                          case_hash=grid.case_hash, options=opts,
                                          attack_directions=directions,
                                          pmu_noise_hz=args.pmu_noise_hz,
+                                         disturbance_observer=not args.no_disturbance_observer,
+                                         q_d=args.q_d,
                                          progress=lambda msg: progress(f"{label}: {msg}"))
             return design
 

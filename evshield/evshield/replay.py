@@ -282,7 +282,7 @@ def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: d
                          threshold_hz=thr, release_hz=thr / 2 if rel < 0 else rel,
                          always_engaged=bool(dp.get("always_engaged", False)),
                          **{k: dp[k] for k in keys if k in dp})
-    mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
+    mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.C_obs)
     return StateObserver(mats), Defender(g.K, cfg), g
 
 

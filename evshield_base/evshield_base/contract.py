@@ -273,8 +273,9 @@ PMU = Topic(
     "velocity = freq_dev_hz = f_hz - 60; effort = STAT word per generator (C37.118 bits).")
 STATE_ESTIMATE = Topic(
     "/evshield/state_estimate", "sensor_msgs/msg/JointState", QOS_FRAME, "observer",
-    "defender, recorder", "reduced-model state units",
-    "stamp = source frame stamp; frame_id = seq; name = reduced state ids (x0..); "
+    "defender, recorder", "reduced-model state units; MW for d_hat",
+    "stamp = source frame stamp; frame_id = seq; name = observer state ids (x0..: the reduced "
+    "states, then the load-disturbance estimate d_hat if the gain file has one); "
     "position = x_hat[k|k] (filtered with frame k); velocity, effort empty. "
     "No message for a rejected frame.")
 EV_COMMAND = Topic(

@@ -49,7 +49,7 @@ class ObserverNode(Node):
         if g.Br.shape[1] != n_u:
             raise ObserverError(f"gain file has {g.Br.shape[1]} inputs, ev_buses gives {n_u}")
         # the sampled observer exactly as the synthesis pipeline verified it
-        mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.Cr)
+        mats = ObserverMatrices.from_discrete(g.Ad_obs, g.Bd_obs, g.Ld_obs, g.C_obs)
         self.core = StateObserver(mats, f_min_hz, f_max_hz)
         self.state_names = [f"x{i}" for i in range(mats.n_states)]
         self.answer = ru.FrameAnswer(ru.publisher(self, ct.STATE_ESTIMATE))

@@ -4,17 +4,24 @@ The sidecar records how the gain was made and checked and the SHA-256 of
 the ``.npz`` bytes; :func:`load_gain_file` refuses a file whose bytes,
 shapes or case do not match, with a one-line :class:`GainFileError`.
 
-Arrays (``r`` reduced states, ``n`` full states, ``m`` inputs, ``p``
-outputs, ``q`` attacks):
+Arrays (``r`` reduced states, ``k = n_disturbance`` estimated disturbances, ``o = r + k``
+observer states, ``n`` full states, ``m`` inputs, ``p`` outputs, ``q`` attacks):
 
 ====================  =========  ==============================================
-``K``                 (m, r)     ``u = K z_hat``, MW (Mvar) per reduced state
-``L``                 (r, p)     continuous observer gain
-``Ar Br Bdr Cr``                 reduced model (``z = T x``)
+``K``                 (m, o)     ``u = K x_hat``, MW (Mvar) per observer state
+``L``                 (o, p)     continuous observer gain
+``Ar Br Bdr Cr``                 reduced model (``z = T x``), r states
 ``T`` / ``Ti``        (r, n)     projection / lift, ``T @ Ti = I``
-``Ad_obs Bd_obs Ld_obs``         observer on frames (``observer.DiscreteObserver``)
+``Ad_obs Bd_obs Ld_obs``         observer on frames (``observer.DiscreteObserver``), o states
+``C_obs``             (p, o)     observer output matrix, ``[Cr, 0]``
 ``frame_period_s``    ()         PMU frame period, seconds
 ====================  =========  ==============================================
+
+With a disturbance observer (``n_disturbance = k > 0``, see
+:func:`observer.augment_disturbance`) the observer state is ``x_hat = [z_hat; d_hat]``: the
+reduced state and ``k`` constant load disturbances (MW) entering along ``E``, stored in the
+sidecar as ``extra["observer"]["E"]`` ((r, k)).  Files written before ``C_obs`` and
+``n_disturbance`` existed load with ``n_disturbance = 0`` and ``C_obs = Cr``.
 """
 
 from __future__ import annotations
@@ -36,6 +43,8 @@ from .errors import GainFileError
 FORMAT_VERSION = 1
 ARRAYS = ("K", "L", "Ar", "Br", "Bdr", "Cr", "T", "Ti", "Ad_obs", "Bd_obs", "Ld_obs",
           "frame_period_s")
+#: Arrays written by this version that older files lack (filled in on load, see GainFile).
+OPTIONAL_ARRAYS = ("C_obs",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +58,9 @@ class GainFile:
     bounds), ``verification`` (``VerificationResult.to_dict()``),
     ``margins`` (``DiskMarginTable.to_dict()`` or None), ``created_utc``,
     ``software_version``, ``input_names``, ``output_names``,
-    ``disturbance_names``, ``extra`` (free-form dict, e.g. timings).
+    ``disturbance_names``, ``extra`` (free-form dict, e.g. timings),
+    ``n_disturbance`` (disturbance states of the observer, 0 for a plain observer).
+    ``C_obs`` defaults to ``[Cr, 0]`` (``n_disturbance`` zero columns).
     """
 
     K: np.ndarray
@@ -86,6 +97,45 @@ class GainFile:
     created_utc: str = ""
     software_version: str = __version__
     extra: dict = dataclasses.field(default_factory=dict)
+    n_disturbance: int = 0
+    C_obs: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.C_obs is None:
+            Cr = np.asarray(self.Cr, dtype=float)
+            object.__setattr__(self, "C_obs", np.hstack(
+                [Cr, np.zeros((Cr.shape[0], int(self.n_disturbance)))]))
+
+    @property
+    def n_observer_states(self) -> int:
+        """``order + n_disturbance``: states of ``x_hat``, columns of ``K``."""
+        return int(self.order) + int(self.n_disturbance)
+
+    def observer_model(self):
+        """The model the observer runs on, as a :class:`linear.LinearModel`.
+
+        The reduced model itself (:meth:`reduced_model`) for a plain observer; with a
+        disturbance observer ``(A_o, B_o, C_o)`` of :func:`observer.augment_disturbance`
+        (``E`` from ``extra["observer"]["E"]``), the attack input padded with zeros and the
+        state names ``z0 ... d0 ...``.  Use it with ``K`` and ``L`` (e.g.
+        :func:`verify.discrete_loop_matrix`).
+
+        Raises
+        ------
+        GainFileError
+            If ``n_disturbance > 0`` and the sidecar has no ``E`` of shape (r, k).
+        """
+        red = self.reduced_model()
+        k = int(self.n_disturbance)
+        if k == 0:
+            return red
+        from .observer import disturbance_model
+        obs = self.extra.get("observer") if isinstance(self.extra, dict) else None
+        E = np.asarray(obs.get("E") if isinstance(obs, dict) else None, dtype=float)
+        if E.shape != (red.n_states, k):
+            raise GainFileError(f"gain file: n_disturbance {k} but extra['observer']['E'] has "
+                                f"shape {E.shape}, expected {(red.n_states, k)}")
+        return disturbance_model(red, E)
 
     def reduced_model(self):
         """The reduced design model ``(Ar, Br, Bdr, Cr)`` as a :class:`linear.LinearModel`
@@ -102,10 +152,11 @@ class GainFile:
     def shapes(self) -> dict:
         """Expected shape of each array from ``order``, channel counts and ``T``."""
         r, n = self.order, self.T.shape[1] if np.ndim(self.T) == 2 else -1
+        o = self.n_observer_states
         m, p, q = len(self.input_names), len(self.output_names), len(self.disturbance_names)
-        return {"K": (m, r), "L": (r, p), "Ar": (r, r), "Br": (r, m), "Bdr": (r, q),
-                "Cr": (p, r), "T": (r, n), "Ti": (n, r), "Ad_obs": (r, r), "Bd_obs": (r, m),
-                "Ld_obs": (r, p), "frame_period_s": ()}
+        return {"K": (m, o), "L": (o, p), "Ar": (r, r), "Br": (r, m), "Bdr": (r, q),
+                "Cr": (p, r), "T": (r, n), "Ti": (n, r), "Ad_obs": (o, o), "Bd_obs": (o, m),
+                "Ld_obs": (o, p), "C_obs": (p, o), "frame_period_s": ()}
 
 
 def _paths(path_or_stem) -> tuple[Path, Path]:
@@ -141,9 +192,11 @@ def save_gain_file(stem, gain: GainFile) -> tuple[Path, Path]:
     npz_path, json_path = _paths(stem)
     _check_shapes(gain, f"save_gain_file({npz_path.name})")
     buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(getattr(gain, k), dtype=float) for k in ARRAYS})
+    np.savez(buf, **{k: np.asarray(getattr(gain, k), dtype=float)
+                     for k in ARRAYS + OPTIONAL_ARRAYS})
     data = buf.getvalue()
-    meta = {f.name: getattr(gain, f.name) for f in dataclasses.fields(gain) if f.name not in ARRAYS}
+    meta = {f.name: getattr(gain, f.name) for f in dataclasses.fields(gain)
+            if f.name not in ARRAYS + OPTIONAL_ARRAYS}
     meta["frame_period_s"] = float(gain.frame_period_s)
     meta["created_utc"] = gain.created_utc or datetime.datetime.now(
         datetime.timezone.utc).isoformat(timespec="seconds")
@@ -203,18 +256,20 @@ def load_gain_file(path_or_stem, expected_case_hash: str | None = None) -> GainF
             missing = [k for k in ARRAYS if k not in z.files]
             if missing:
                 raise GainFileError(f"gain file {name}: arrays missing: {', '.join(missing)}")
-            arrays = {k: np.array(z[k]) for k in ARRAYS}
+            arrays = {k: np.array(z[k]) for k in ARRAYS + OPTIONAL_ARRAYS if k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise GainFileError(f"gain file {name}: {npz_path.name} unreadable: {exc}") from None
     arrays["frame_period_s"] = float(arrays["frame_period_s"]) if np.shape(
         arrays["frame_period_s"]) == () else arrays["frame_period_s"]
     fields = {f.name for f in dataclasses.fields(GainFile)}
-    kwargs = {k: v for k, v in meta.items() if k in fields and k not in ARRAYS}
+    kwargs = {k: v for k, v in meta.items()
+              if k in fields and k not in ARRAYS + OPTIONAL_ARRAYS}
     for k in ("input_names", "output_names", "disturbance_names"):
         kwargs[k] = tuple(kwargs.get(k, ()))
     try:
+        kwargs["n_disturbance"] = int(kwargs.get("n_disturbance", 0))
         gf = GainFile(**arrays, **kwargs)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise GainFileError(f"gain file {name}: sidecar incomplete: {exc}") from None
     _check_shapes(gf, f"gain file {name}")
     return gf

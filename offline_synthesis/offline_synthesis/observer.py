@@ -174,3 +174,74 @@ def discrete_observer(A, B, C, L, dt_s: float = 0.01) -> DiscreteObserver:
                              f"{radius:.6f}) at frame period {dt_s} s; use a slower observer "
                              "or a shorter frame")
     return obs
+
+
+def augment_disturbance(A, B, C, E):
+    """Observer model with constant disturbances ``d`` entering along ``E``.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix, 1/s.
+    B : (n, m) array_like
+        Input matrix (EV set-points, per MW / Mvar).
+    C : (p, n) array_like
+        Output matrix, Hz per state unit.
+    E : (n, k) array_like
+        Direction of each disturbance in ``x' = A x + B u + E d``, per MW of ``d``.
+
+    Returns
+    -------
+    A_o : (n + k, n + k) ndarray
+        ``[[A, E], [0, 0]]``: ``d`` is constant (``d' = 0``).
+    B_o : (n + k, m) ndarray
+        ``[B; 0]``.
+    C_o : (p, n + k) ndarray
+        ``[C, 0]``: ``d`` is not measured.
+
+    Raises
+    ------
+    DimensionError
+        If a matrix has the wrong shape.
+
+    Notes
+    -----
+    An observer on ``(A_o, C_o)`` estimates ``d`` from the frequency response it causes,
+    so a sustained load imbalance no longer biases ``x_hat`` (the plain observer, a model
+    without ``d``, explains it by a wrong ``x_hat``).  ``(A_o, C_o)`` is detectable when
+    ``(A, C)`` is and ``[[A, E], [C, 0]]`` has full column rank (no transmission zero of
+    ``(A, E, C)`` at s = 0).
+
+    Examples
+    --------
+    >>> A_o, B_o, C_o = augment_disturbance([[-1.0]], [[1.0]], [[1.0]], [[1.0]])
+    >>> A_o.tolist(), B_o.tolist(), C_o.tolist()
+    ([[-1.0, 1.0], [0.0, 0.0]], [[1.0], [0.0]], [[1.0, 0.0]])
+    """
+    A = as_matrix("A", A, (None, None))
+    n = A.shape[0]
+    as_matrix("A", A, (n, n))
+    B = as_matrix("B", B, (n, None))
+    C = as_matrix("C", C, (None, n))
+    E = as_matrix("E", E, (n, None))
+    k, m, p = E.shape[1], B.shape[1], C.shape[0]
+    A_o = np.block([[A, E], [np.zeros((k, n + k))]])
+    B_o = np.vstack([B, np.zeros((k, m))])
+    C_o = np.hstack([C, np.zeros((p, k))])
+    return A_o, B_o, C_o
+
+
+def disturbance_model(model, E):
+    """:func:`augment_disturbance` of a :class:`linear.LinearModel`, as a LinearModel.
+
+    The attack input gets ``k`` zero rows, the new states are named ``d0 ...``; channel
+    names are kept.  ``E`` : (n, k) array_like, per MW of ``d``.
+    """
+    from .linear import LinearModel
+    A_o, B_o, C_o = augment_disturbance(model.A, model.B, model.C, E)
+    k = A_o.shape[0] - model.n_states
+    return LinearModel(A=A_o, B=B_o, Bd=np.vstack([model.Bd, np.zeros((k, model.Bd.shape[1]))]),
+                       C=C_o, D=model.D, Dd=model.Dd,
+                       state_names=tuple(model.state_names) + tuple(f"d{i}" for i in range(k)),
+                       input_names=model.input_names, disturbance_names=model.disturbance_names,
+                       output_names=model.output_names)

@@ -13,12 +13,40 @@ from .gainfile import GainFile
 from .linear import LinearModel
 from .lmi import SynthesisOptions, synthesize
 from .margins import disk_margins
-from .observer import discrete_observer, lqr_observer
+from .observer import discrete_observer, disturbance_model, lqr_observer
 from .reduction import balanced_truncation, energy_share, step_response_error
 from .verify import delay_margin, verify_gain
 
 #: Default PMU frequency-measurement noise (rms), Hz, for the observer weight R.
 PMU_NOISE_HZ = 1e-3
+#: Default observer weight of the load-disturbance state (``Q = diag(I, Q_D)``).
+Q_D = 3000.0
+
+
+def ev_balance(model: LinearModel):
+    """Disturbance direction and EV cancellation gain of the disturbance observer.
+
+    Returns
+    -------
+    E : (r, 1) ndarray
+        ``B_P 1 / nb``: a load imbalance ``d`` (MW, positive = net injection) spread evenly
+        over the ``nb`` EV buses (``B_P``: the ``P_*`` input columns of ``model.B``).
+    K_d : (m, 1) ndarray
+        ``-1 / nb`` on every ``P_*`` input, 0 on the Q inputs: the EVs cancel ``d_hat``.
+
+    Raises
+    ------
+    ValueError
+        If ``model`` has no input named ``P_*``.
+    """
+    cols = [j for j, name in enumerate(model.input_names) if str(name).startswith("P_")]
+    if not cols:
+        raise ValueError("disturbance observer: the model has no P_* (EV active power) input")
+    nb = len(cols)
+    E = model.B[:, cols].sum(axis=1, keepdims=True) / nb
+    K_d = np.zeros((model.n_inputs, 1))
+    K_d[cols, 0] = -1.0 / nb
+    return E, K_d
 
 
 def design_controller(full_model: LinearModel, controller: str = "mixed", robust: bool = True,
@@ -26,6 +54,7 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                       options: SynthesisOptions | None = None, observer_Q=None, observer_R=None,
                       margins: bool | None = None, n_draws: int = 200, seed: int = 0,
                       attack_directions=None, pmu_noise_hz: float = PMU_NOISE_HZ,
+                      disturbance_observer: bool = True, q_d: float = Q_D,
                       progress: Callable[[str], None] | None = None) -> GainFile:
     """Design, verify and package one controller.
 
@@ -60,6 +89,14 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         Frequency-feedback attack gains (MW/Hz) on ``full_model.Bd`` along which the
         attack-gain margin is computed, besides the worst direction found
         (:func:`attack_margin.attack_gain_margins`); stored in ``extra``.
+    disturbance_observer : bool, optional
+        Default True: the observer also estimates a constant load imbalance ``d`` (MW) on
+        the EV buses (:func:`ev_balance`, :func:`observer.augment_disturbance`) and the EVs
+        cancel it: the gain file's ``K = [K_lmi, K_d]`` on ``x_hat = [z_hat; d_hat]``.
+        The LMI gain ``K_lmi`` is the same either way.  False: plain observer, ``K = K_lmi``.
+    q_d : float, optional
+        Observer weight of ``d`` (``Q = diag(observer_Q, q_d)``, default :data:`Q_D`);
+        larger = faster estimate.
     progress : callable(str), optional
         Receives one line per stage.
 
@@ -94,22 +131,34 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
     if not (pmu_noise_hz > 0 and np.isfinite(pmu_noise_hz)):
         raise ValueError(f"pmu_noise_hz must be positive, got {pmu_noise_hz}")
     R_obs = pmu_noise_hz**2 * np.eye(model.n_outputs) if observer_R is None else observer_R
-    L = lqr_observer(model.A, model.C, Q_obs, R_obs)
-    obs = discrete_observer(model.A, model.B, model.C, L, frame_period_s)
+    if disturbance_observer:
+        if not (q_d > 0 and np.isfinite(q_d)):
+            raise ValueError(f"q_d must be positive, got {q_d}")
+        E, K_d = ev_balance(model)
+        omodel = disturbance_model(model, E)
+        Q_o = np.block([[np.asarray(Q_obs, dtype=float), np.zeros((order, 1))],
+                        [np.zeros((1, order)), np.array([[float(q_d)]])]])
+    else:
+        omodel, Q_o = model, Q_obs
+    L = lqr_observer(omodel.A, omodel.C, Q_o, R_obs)
+    obs = discrete_observer(omodel.A, omodel.B, omodel.C, L, frame_period_s)
+    obs_abscissa = float(np.max(np.linalg.eigvals(omodel.A - L @ omodel.C).real))
     timings["observer_s"] = time.perf_counter() - t
-    say(f"observer: A - L C abscissa {np.max(np.linalg.eigvals(model.A - L @ model.C).real):.3f} "
-        f"1/s, frame {frame_period_s * 1e3:g} ms")
+    dist = f"load-disturbance state (q_d {q_d:g}), " if disturbance_observer else ""
+    say(f"observer: {dist}A - L C abscissa {obs_abscissa:.3f} 1/s, frame {frame_period_s * 1e3:g} ms")
 
     say(f"synthesize: {controller}{' robust' if robust else ''} ({opts.solver})")
     res = synthesize(model, controller, robust, opts)
     timings["synthesis_s"] = res.solve_time_s + res.setup_time_s
     say(f"synthesize: {res.status} in {res.solve_time_s:.1f} s, gamma2={res.gamma2}, "
         f"rho={res.rho}, ||K||={np.linalg.norm(res.K, 2):.3g}")
+    K_run = np.hstack([res.K, K_d]) if disturbance_observer else res.K
 
     t = time.perf_counter()
     say("verify: design model, Monte Carlo, full-order observer loop")
     ver = verify_gain(model, res.K, res, full_model=full_model, L=L,
-                      frame_period_s=frame_period_s, n_draws=n_draws, seed=seed)
+                      frame_period_s=frame_period_s, n_draws=n_draws, seed=seed,
+                      observer_model=omodel, K_loop=K_run)
     timings["verification_s"] = time.perf_counter() - t
     if not ver.passed:
         raise SynthesisError(f"{controller}{' robust' if robust else ''}: verification failed: "
@@ -119,8 +168,8 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
 
     t = time.perf_counter()
     say("margins: delay margin and attack-gain margins of the sampled loop")
-    dmargin = delay_margin(full_model, model, res.K, L, frame_period_s)
-    agm = attack_gain_margins(full_model, model, res.K, L, frame_period_s, attack_directions)
+    dmargin = delay_margin(full_model, omodel, K_run, L, frame_period_s)
+    agm = attack_gain_margins(full_model, omodel, K_run, L, frame_period_s, attack_directions)
     timings["attack_margin_s"] = time.perf_counter() - t
     say("margins: delay " + (f"{1e3 * dmargin:.0f} ms" if np.isfinite(dmargin) else "> 100 ms")
         + "; attack gain " + ", ".join(f"{m.direction} {m.ratio:.1f}x ({m.defended_mw_per_hz:.0f}"
@@ -141,7 +190,7 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         say("margins:\n" + table.format())
 
     return GainFile(
-        K=res.K, L=L, Ar=model.A, Br=model.B, Bdr=model.Bd, Cr=model.C, T=red.T, Ti=red.Ti,
+        K=K_run, L=L, Ar=model.A, Br=model.B, Bdr=model.Bd, Cr=model.C, T=red.T, Ti=red.Ti,
         Ad_obs=obs.Ad, Bd_obs=obs.Bd, Ld_obs=obs.Ld, frame_period_s=float(frame_period_s),
         controller=res.controller, robust=res.robust, order=int(order), eps=res.eps,
         lam=res.lam, M=res.M, r_weight=res.r_weight, case_hash=str(case_hash),
@@ -150,6 +199,7 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
         margins=None if table is None else table.to_dict(),
         input_names=model.input_names, output_names=model.output_names,
         disturbance_names=model.disturbance_names,
+        n_disturbance=1 if disturbance_observer else 0, C_obs=omodel.C,
         extra={"timings_s": timings, "hsv_share": share, "hsv_share_squared": share2,
                "step_error_relative_rms": step.relative_rms.tolist(),
                "reduction_error_bound": red.error_bound, "residuals": res.residuals,
@@ -162,7 +212,13 @@ def design_controller(full_model: LinearModel, controller: str = "mixed", robust
                "attack_gain_margin": [m.to_dict() for m in agm],
                "sampled_disk_margin_sigma0": None if sampled_disk is None else
                [float(v) if np.isfinite(v) else str(v) for v in sampled_disk],
-               "observer": f"lqr_observer Q=I R=({1e3 * pmu_noise_hz:g} mHz)^2 I"
-               if observer_Q is None and
-               observer_R is None else "lqr_observer custom Q/R",
-               "observer_abscissa": float(np.max(np.linalg.eigvals(model.A - L @ model.C).real))})
+               "observer": {
+                   "method": (f"lqr_observer Q=I R=({1e3 * pmu_noise_hz:g} mHz)^2 I"
+                              if observer_Q is None and observer_R is None
+                              else "lqr_observer custom Q/R"),
+                   "disturbance": ("constant load imbalance d (MW) along E = B_P 1/nb, "
+                                   "cancelled by the EVs (K_d = -1/nb on every P input)"
+                                   if disturbance_observer else None),
+                   "q_d": float(q_d) if disturbance_observer else None,
+                   "E": E if disturbance_observer else None},
+               "observer_abscissa": obs_abscissa})

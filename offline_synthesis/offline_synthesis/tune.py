@@ -24,7 +24,6 @@ import numpy as np
 from .errors import SynthesisError
 from .gainfile import GainFile
 from .linear import LinearModel, c2d_zoh
-from .observer import discrete_observer
 
 #: Paper Table 3, skew sigma = 0: (F_min, F_max) per controller.
 PAPER_SIGMA0 = {"h2": (0.18, 5.56), "hinf": (0.41, 2.17), "mixed": (0.18, 5.45)}
@@ -59,20 +58,21 @@ def simulate_loop(full: LinearModel, gain: GainFile, attack: LinearAttack,
     dt = float(gain.frame_period_s)
     Phi, G = c2d_zoh(full.A, np.hstack([full.B, attack.Bw]), dt)
     Gam, Gw = G[:, :full.n_inputs], G[:, full.n_inputs:]
-    obs = discrete_observer(gain.Ar, gain.Br, gain.Cr, gain.L, dt)
-    M = np.linalg.solve(obs.Ad, obs.Ld)
+    # the observer on frames as the gain file stores it (observer_node runs the same matrices)
+    Ad, Bd, Ld, C_obs = gain.Ad_obs, gain.Bd_obs, gain.Ld_obs, gain.C_obs
+    M = np.linalg.solve(Ad, Ld)
     n_k = int(round(duration_s / dt))
     x = np.zeros(full.n_states)
-    xp = np.zeros(gain.Ar.shape[0])
+    xp = np.zeros(Ad.shape[0])
     ys, us = np.empty((n_k, full.n_outputs)), np.empty((n_k, full.n_inputs))
     for k in range(n_k):
         y = full.C @ x
-        xc = xp + M @ (y - gain.Cr @ xp)
+        xc = xp + M @ (y - C_obs @ xp)
         u = gain.K @ xc
         w = attack.law(k, k * dt, y)
         ys[k], us[k] = y, u
         x = Phi @ x + Gam @ u + Gw @ w
-        xp = obs.Ad @ xc + obs.Bd @ u
+        xp = Ad @ xc + Bd @ u
     return np.arange(n_k) * dt, ys, us
 
 

@@ -293,7 +293,8 @@ def delay_margin(full: LinearModel, reduced: LinearModel, K, L, dt_s: float,
 def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None = None,
                 L=None, frame_period_s: float | None = None, n_draws: int = 200,
                 levels=(0.05, 0.2), seed: int = 0, rtol: float = 1e-3, pole_tol: float = 1e-4,
-                full_norms: bool = True, delays_s=(0.005, 0.01)) -> VerificationResult:
+                full_norms: bool = True, delays_s=(0.005, 0.01),
+                observer_model: LinearModel | None = None, K_loop=None) -> VerificationResult:
     """Check a gain against the bounds its synthesis claimed.
 
     Parameters
@@ -311,7 +312,8 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
         Full-order model; with ``L`` the observer-based loop is checked on it.
         ``model`` must then be the reduced model in the coordinates of ``K``.
     L : (n, p) array_like, optional
-        Observer gain on ``model`` (see :func:`observer.lqr_observer`).
+        Observer gain on ``model`` (see :func:`observer.lqr_observer`), or on
+        ``observer_model`` if given.
     frame_period_s : float, optional
         Also check the sampled-data loop at this frame period, seconds.
     n_draws : int, optional
@@ -329,6 +331,13 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
     delays_s : sequence of float, optional
         With ``frame_period_s``: command-to-EV delays at which the sampled full loop must
         also be stable, s (default 5 and 10 ms).
+    observer_model : LinearModel, optional
+        The model the observer runs on, if not ``model`` (e.g. ``model`` with disturbance
+        states, :func:`observer.augment_disturbance`); ``n_o`` states, same channels.
+    K_loop : (m, n_o) array_like, optional
+        With ``observer_model``: the gain on its state that runs (``u = K_loop x_hat``).
+        The design-model checks (poles, norms, Monte Carlo) are made on ``(model, K)``,
+        the observer-based loop checks on ``(observer_model, K_loop)``.
 
     Returns
     -------
@@ -341,6 +350,16 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
     levels = tuple(float(v) for v in levels)
     if any(not 0 <= v < 1 for v in levels):
         raise ValueError(f"levels: expected values in [0, 1), got {levels}")
+    if (observer_model is None) != (K_loop is None):
+        raise ValueError("observer_model and K_loop go together")
+    if observer_model is None:
+        observer_model, K_loop = model, K
+    else:
+        if (observer_model.n_inputs, observer_model.n_outputs) != (m, model.n_outputs):
+            raise DimensionError(f"observer_model: expected {m} inputs and {model.n_outputs} "
+                                 f"outputs, found {observer_model.n_inputs} and "
+                                 f"{observer_model.n_outputs}")
+        K_loop = as_matrix("K_loop", K_loop, (m, observer_model.n_states))
     failures = []
     A, B, Bd, C, D, Dd = model.A, model.B, model.Bd, model.C, model.D, model.Dd
     p, q = C.shape[0], Bd.shape[1]
@@ -413,15 +432,16 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
         if (full_model.n_inputs, full_model.n_outputs) != (m, p):
             raise DimensionError(f"full_model: expected {m} inputs and {p} outputs, found "
                                  f"{full_model.n_inputs} and {full_model.n_outputs}")
-        L = as_matrix("L", L, (n, p))
-        Abig = observer_loop_matrix(full_model, model, K, L)
+        n_o = observer_model.n_states
+        L = as_matrix("L", L, (n_o, p))
+        Abig = observer_loop_matrix(full_model, observer_model, K_loop, L)
         full_abscissa = spectral_abscissa(Abig)
         if not full_abscissa < 0 and T is None:  # a sampled-loop design is judged sampled
             full_ok = False
             failures.append(f"observer-based loop on the full model is unstable (spectral "
                             f"abscissa {full_abscissa:.5g} 1/s)")
         if frame_period_s is not None:
-            F = discrete_loop_matrix(full_model, model, K, L, frame_period_s)
+            F = discrete_loop_matrix(full_model, observer_model, K_loop, L, frame_period_s)
             radius = float(np.max(np.abs(np.linalg.eigvals(F))))
             if not radius < 1:
                 full_ok = False
@@ -429,7 +449,8 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
                                 f"(spectral radius {radius:.6f})")
             for tau in delays_s:
                 rad = float(np.max(np.abs(np.linalg.eigvals(
-                    discrete_loop_matrix(full_model, model, K, L, frame_period_s, tau)))))
+                    discrete_loop_matrix(full_model, observer_model, K_loop, L, frame_period_s,
+                                         tau)))))
                 delays.append(float(tau))
                 delay_radii.append(rad)
                 if not rad < 1:
@@ -441,8 +462,8 @@ def verify_gain(model: LinearModel, K, bounds, *, full_model: LinearModel | None
                 f_open = float(control.linfnorm(control.ss(
                     full_model.A, full_model.Bd, full_model.C, full_model.Dd), tol=1e-7)[0])
             if full_abscissa < 0:
-                Bw = np.vstack([full_model.Bd, np.zeros((n, q))])
-                Cy = np.hstack([full_model.C, np.zeros((p, n))])
+                Bw = np.vstack([full_model.Bd, np.zeros((n_o, q))])
+                Cy = np.hstack([full_model.C, np.zeros((p, n_o))])
                 f_closed = float(control.linfnorm(control.ss(Abig, Bw, Cy, full_model.Dd),
                                                   tol=1e-7)[0])
             if frame_period_s is not None:

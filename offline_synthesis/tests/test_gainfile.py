@@ -10,6 +10,7 @@ import pytest
 from offline_synthesis.errors import GainFileError, SynthesisError
 from offline_synthesis.gainfile import GainFile, load_gain_file, save_gain_file
 from offline_synthesis.lmi import SynthesisOptions
+from offline_synthesis.observer import discrete_observer
 from offline_synthesis.pipeline import design_controller
 
 from synthetic_systems import synthetic_model
@@ -117,11 +118,96 @@ def test_pipeline_end_to_end(tmp_path):
         assert stage in stages
     assert gf.verification["passed"] and gf.verification["mc_fraction_stable"] == [1.0, 1.0]
     assert gf.margins is not None and len(gf.margins["skews"]) == 5
-    assert gf.model_digest == full.digest() and gf.K.shape == (6, 10)
+    # disturbance observer by default: x_hat = [z_hat (10); d_hat], K = [K_lmi, K_d]
+    assert gf.model_digest == full.digest() and gf.K.shape == (6, 11) and gf.n_disturbance == 1
+    np.testing.assert_array_equal(gf.K[:, 10], [-1 / 3, 0, -1 / 3, 0, -1 / 3, 0])
+    assert gf.Ar.shape == (10, 10) and gf.Ad_obs.shape == (11, 11) and gf.C_obs.shape == (3, 11)
     save_gain_file(tmp_path / "mixed_robust", gf)
     back = load_gain_file(tmp_path / "mixed_robust", expected_case_hash="syn-14")
     np.testing.assert_array_equal(back.K, gf.K)
+    np.testing.assert_array_equal(back.C_obs, gf.C_obs)
+    assert back.n_disturbance == 1 and back.extra["observer"]["q_d"] == 3000.0
     assert back.verification == json.loads(json.dumps(gf.verification))
+    om = back.observer_model()
+    assert om.n_states == 11 and om.state_names[-1] == "d0"
+    np.testing.assert_array_equal(om.A[:10, 10], np.asarray(back.extra["observer"]["E"])[:, 0])
+    # the stored observer on frames is the one of the observer model
+    obs = discrete_observer(om.A, om.B, om.C, back.L, back.frame_period_s)
+    np.testing.assert_allclose(obs.Ad, back.Ad_obs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(obs.Ld, back.Ld_obs, rtol=0, atol=1e-12)
+
+
+def test_pipeline_same_lmi_gain_with_and_without_disturbance_observer():
+    full = synthetic_model(n=14, m=6, q=2, p=3, seed=4)
+    kw = dict(order=10, n_draws=20, margins=False)
+    plain = design_controller(full, "h2", False, disturbance_observer=False, **kw)
+    dist = design_controller(full, "h2", False, **kw)
+    assert plain.n_disturbance == 0 and plain.K.shape == (6, 10)
+    np.testing.assert_allclose(dist.K[:, :10], plain.K, rtol=1e-6, atol=1e-9 * np.abs(plain.K).max())
+    assert plain.observer_model().n_states == 10 and plain.C_obs.shape == (3, 10)
+    # design-model figures are those of K_lmi; the loop figures those of the loop that runs
+    assert dist.verification["h2_norm"] == pytest.approx(plain.verification["h2_norm"], rel=1e-4)
+    assert dist.verification["discrete_loop_radius"] < 1 and dist.verification["passed"]
+
+
+def test_pipeline_rejects_bad_q_d():
+    full = synthetic_model(n=14, m=6, q=2, p=3, seed=4)
+    with pytest.raises(ValueError, match="q_d must be positive"):
+        design_controller(full, "h2", False, order=10, q_d=-1.0)
+
+
+@pytest.fixture
+def dist_gain(gain):
+    """The fixture with one disturbance state: observer arrays (R+1)-state, E in the sidecar."""
+    rng = np.random.default_rng(1)
+    a = lambda *s: rng.normal(size=s)  # noqa: E731
+    o = R + 1
+    return dataclasses.replace(gain, K=a(M, o), L=a(o, P), Ad_obs=a(o, o), Bd_obs=a(o, M),
+                               Ld_obs=a(o, P), n_disturbance=1, C_obs=None,
+                               extra={"observer": {"E": a(R, 1).tolist(), "q_d": 3000.0}})
+
+
+def test_disturbance_gain_round_trip(tmp_path, dist_gain):
+    np.testing.assert_array_equal(dist_gain.C_obs, np.hstack([dist_gain.Cr, np.zeros((P, 1))]))
+    assert dist_gain.shapes()["K"] == (M, R + 1) and dist_gain.shapes()["Ar"] == (R, R)
+    save_gain_file(tmp_path / "g", dist_gain)
+    meta = json.loads((tmp_path / "g.json").read_text())
+    assert meta["n_disturbance"] == 1 and "C_obs" not in meta
+    back = load_gain_file(tmp_path / "g")
+    assert back.n_disturbance == 1 and back.n_observer_states == R + 1
+    for name in ("K", "L", "Ad_obs", "Bd_obs", "Ld_obs", "C_obs", "Ar", "Cr"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(dist_gain, name))
+    om = back.observer_model()
+    assert om.n_states == R + 1 and om.Bd.shape == (R + 1, Q)
+    np.testing.assert_array_equal(om.A[R], 0.0)
+    np.testing.assert_array_equal(om.C, back.C_obs)
+
+
+def test_disturbance_gain_without_E_refused_by_observer_model(tmp_path, dist_gain):
+    save_gain_file(tmp_path / "g", dataclasses.replace(dist_gain, extra={}))
+    with pytest.raises(GainFileError, match=r"n_disturbance 1 but .*E"):
+        load_gain_file(tmp_path / "g").observer_model()
+
+
+def test_disturbance_gain_with_plain_shapes_refused(tmp_path, dist_gain):
+    save_gain_file(tmp_path / "g", dist_gain)
+    _rewrite_npz(tmp_path, K=np.zeros((M, R)))
+    with pytest.raises(GainFileError, match=r"K has shape \(6, 4\), expected \(6, 5\)"):
+        load_gain_file(tmp_path / "g")
+
+
+def test_old_file_without_C_obs_and_n_disturbance_loads(tmp_path, gain):
+    """A file written before the disturbance observer: no C_obs array, no n_disturbance."""
+    save_gain_file(tmp_path / "g", gain)
+    _rewrite_npz(tmp_path, C_obs=None)
+    meta = json.loads((tmp_path / "g.json").read_text())
+    del meta["n_disturbance"]
+    (tmp_path / "g.json").write_text(json.dumps(meta))
+    back = load_gain_file(tmp_path / "g")
+    assert back.n_disturbance == 0 and back.n_observer_states == R
+    np.testing.assert_array_equal(back.C_obs, gain.Cr)
+    np.testing.assert_array_equal(back.K, gain.K)
+    assert back.observer_model().n_states == R
 
 
 def test_pipeline_raises_when_infeasible():

@@ -6,7 +6,8 @@ import scipy.linalg
 
 from offline_synthesis.errors import DimensionError, SynthesisError
 from offline_synthesis.linear import c2d_zoh
-from offline_synthesis.observer import discrete_observer, lqr_observer
+from offline_synthesis.observer import (augment_disturbance, discrete_observer, disturbance_model,
+                                        lqr_observer)
 
 
 def test_riccati_residual_and_stability(small_model):
@@ -92,3 +93,46 @@ def test_discrete_observer_rejects_too_long_frames():
     assert abs(discrete_observer(A, np.ones((1, 1)), C, L, 0.01).error_matrix[0, 0]) < 1
     with pytest.raises(ValueError, match="positive"):
         discrete_observer(A, np.ones((1, 1)), C, L, 0.0)
+
+
+def test_augment_disturbance_shapes_and_blocks(small_model):
+    m = small_model
+    E = m.B[:, 0::2].sum(axis=1, keepdims=True) / 3
+    A_o, B_o, C_o = augment_disturbance(m.A, m.B, m.C, E)
+    assert (A_o.shape, B_o.shape, C_o.shape) == ((11, 11), (11, 6), (3, 11))
+    np.testing.assert_array_equal(A_o[:10, :10], m.A)
+    np.testing.assert_array_equal(A_o[:10, 10:], E)
+    np.testing.assert_array_equal(A_o[10], 0.0)
+    np.testing.assert_array_equal(B_o[:10], m.B)
+    np.testing.assert_array_equal(B_o[10], 0.0)
+    np.testing.assert_array_equal(C_o, np.hstack([m.C, np.zeros((3, 1))]))
+    two = augment_disturbance(m.A, m.B, m.C, np.hstack([E, m.B[:, :1]]))
+    assert two[0].shape == (12, 12) and two[2].shape == (3, 12)
+    om = disturbance_model(m, E)
+    assert om.n_states == 11 and om.Bd.shape == (11, 2) and om.state_names[-1] == "d0"
+    np.testing.assert_array_equal(om.A, A_o)
+
+
+def test_augment_disturbance_rejects_wrong_E(small_model):
+    m = small_model
+    with pytest.raises(DimensionError, match="E: expected shape 10x"):
+        augment_disturbance(m.A, m.B, m.C, np.ones((9, 1)))
+
+
+def test_disturbance_observer_estimates_a_constant_load(small_model):
+    """A constant d along E: the sampled augmented observer's d_hat converges to it."""
+    m, dt = small_model, 0.01
+    E = m.B[:, 0::2].sum(axis=1, keepdims=True) / 3
+    A_o, B_o, C_o = augment_disturbance(m.A, m.B, m.C, E)
+    L = lqr_observer(A_o, C_o, np.diag([1.0] * 10 + [3000.0]), 1e-6 * np.eye(3))
+    obs = discrete_observer(A_o, B_o, C_o, L, dt)
+    assert np.max(np.abs(np.linalg.eigvals(obs.error_matrix))) < 1
+    Phi, Gam = c2d_zoh(A_o, np.hstack([B_o, np.zeros((11, 1))]), dt)
+    z = np.zeros(11)
+    z[10] = 5.0                                    # 5 MW imbalance, constant
+    xh = np.zeros(11)
+    for _ in range(3000):
+        u = np.zeros(6)
+        xh = obs.step(xh, u, C_o @ z)
+        z = Phi @ z
+    assert xh[10] == pytest.approx(5.0, rel=1e-3)

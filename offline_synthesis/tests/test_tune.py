@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from offline_synthesis.errors import SynthesisError
-from offline_synthesis.linear import LinearModel
 from offline_synthesis.lmi import SynthesisOptions
 from offline_synthesis.pipeline import design_controller
 from offline_synthesis.tune import (PAPER_SIGMA0, TABLE_HEAD, LinearAttack, TuneRow, evaluate,
@@ -79,14 +78,6 @@ def passes_disk(gain, controller="mixed"):
     return m["multiloop_gain_min"][k0] <= lo and m["multiloop_gain_max"][k0] >= hi
 
 
-def reduced_model(g):
-    """The controller's reduced model, from the arrays of its gain file."""
-    r = g.Ar.shape[0]
-    return LinearModel(A=g.Ar, B=g.Br, Bd=g.Bdr, C=g.Cr, D=np.zeros((3, 6)), Dd=np.zeros((3, 2)),
-                       state_names=tuple(f"z{i}" for i in range(r)), input_names=g.input_names,
-                       disturbance_names=g.disturbance_names, output_names=g.output_names)
-
-
 def hinf_ratio(gain):
     v = gain.verification
     return v["sampled_hinf_closed_loop"] / v["sampled_hinf_open_loop"]
@@ -151,7 +142,7 @@ def test_simulated_step_reaches_dc_steady_state(full, gains, attacks):
     """simulate_loop of a static step vs the closed-loop DC gain of the loop matrix."""
     g = gains[0.1]
     T = g.frame_period_s
-    reduced = reduced_model(g)
+    reduced = g.observer_model()  # the model K and L act on (with the disturbance state)
     F = discrete_loop_matrix(full, reduced, g.K, g.L, T)
     Bw, Cy = sampled_io(full, F.shape[0], T)
     rad = float(np.max(np.abs(np.linalg.eigvals(F))))
@@ -163,7 +154,7 @@ def test_simulated_step_reaches_dc_steady_state(full, gains, attacks):
     # u = K x_hat[k|k] = K (x_p + M (y - Cr x_p)) with the observer of the gain file
     M = np.linalg.solve(g.Ad_obs, g.Ld_obs)
     xp = z_ss[n:]
-    u_ss = g.K @ (xp + M @ (y_ss - g.Cr @ xp))
+    u_ss = g.K @ (xp + M @ (y_ss - g.C_obs @ xp))
     np.testing.assert_allclose(y[-1], y_ss, rtol=0, atol=1e-6 * np.abs(y_ss).max())
     np.testing.assert_allclose(u[-1], u_ss, rtol=0, atol=1e-6 * np.abs(u_ss).max())
     assert np.all(y[:START_K] == 0) and np.all(u[:START_K] == 0)
@@ -174,7 +165,7 @@ def test_simulated_loop_matches_loop_matrix_each_frame(full, gains, attacks):
     """Frame by frame, z_{k+1} = F z_k + Bw w_k with the feedback attack's w_k."""
     g = gains[0.03]
     T = g.frame_period_s
-    reduced = reduced_model(g)
+    reduced = g.observer_model()  # the model K and L act on (with the disturbance state)
     F = discrete_loop_matrix(full, reduced, g.K, g.L, T)
     Bw, Cy = sampled_io(full, F.shape[0], T)
     _, y, _ = simulate_loop(full, g, attacks[1], 3.0)

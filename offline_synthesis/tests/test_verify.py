@@ -10,10 +10,10 @@ import scipy.linalg
 
 from offline_synthesis.errors import DimensionError
 from offline_synthesis.lmi import synthesize
-from offline_synthesis.observer import lqr_observer
+from offline_synthesis.observer import disturbance_model, lqr_observer
 from offline_synthesis.reduction import balanced_truncation
-from offline_synthesis.verify import (closed_loop_h2, closed_loop_hinf, observer_loop_matrix,
-                                      verify_gain)
+from offline_synthesis.verify import (closed_loop_h2, closed_loop_hinf, discrete_loop_matrix,
+                                      observer_loop_matrix, verify_gain)
 
 from synthetic_systems import synthetic_model
 
@@ -130,3 +130,47 @@ def test_bad_inputs(design, kwargs, exc, match):
     args.update(kwargs)
     with pytest.raises(exc, match=match):
         verify_gain(**args)
+
+
+def test_augmented_observer_loop_verification(design):
+    """Design checks on (model, K); loop checks on the disturbance observer and [K, K_d]."""
+    full, red, res, _ = design
+    model = red.reduced
+    E = model.B[:, 0::2].sum(axis=1, keepdims=True) / 3
+    om = disturbance_model(model, E)
+    L_o = lqr_observer(om.A, om.C, np.diag([1.0] * 10 + [3000.0]), 1e-4 * np.eye(3))
+    K_d = np.zeros((6, 1))
+    K_d[0::2] = -1 / 3
+    K_o = np.hstack([res.K, K_d])
+    plain = verify_gain(model, res.K, res, n_draws=50, full_norms=False)
+    ver = verify_gain(model, res.K, res, full_model=full, L=L_o, frame_period_s=0.01,
+                      n_draws=50, observer_model=om, K_loop=K_o)
+    assert ver.passed, ver.failures
+    # the design-model figures are K's own
+    assert ver.spectral_abscissa == plain.spectral_abscissa and ver.h2_norm == plain.h2_norm
+    assert ver.mc_worst_abscissa == plain.mc_worst_abscissa
+    # the loop figures are those of the augmented loop (n + r + 1 states)
+    F = discrete_loop_matrix(full, om, K_o, L_o, 0.01)
+    assert F.shape == (14 + 11, 14 + 11)
+    assert ver.discrete_loop_radius == pytest.approx(np.max(np.abs(np.linalg.eigvals(F))))
+    assert ver.full_loop_abscissa == pytest.approx(
+        np.max(np.linalg.eigvals(observer_loop_matrix(full, om, K_o, L_o)).real))
+    # a constant imbalance on the EV buses is cancelled: the DC frequency deviation is a
+    # small fraction of the plain observer loop's
+    n = full.n_states
+    bw = full.B[:, 0::2].sum(axis=1, keepdims=True) / 3
+
+    def dc(F):
+        w = np.vstack([bw * 0.01, np.zeros((F.shape[0] - n, 1))])  # ~ZOH of a 1 MW step
+        return np.abs(full.C @ np.linalg.solve(np.eye(F.shape[0]) - F, w)[:n]).max()
+    L = lqr_observer(model.A, model.C, np.eye(10), 1e-4 * np.eye(3))
+    assert dc(F) < 0.05 * dc(discrete_loop_matrix(full, model, res.K, L, 0.01))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(K_loop=np.zeros((6, 11))), "observer_model and K_loop go together"),
+], ids=["K_loop-alone"])
+def test_augmented_bad_inputs(design, kwargs, match):
+    full, red, res, _ = design
+    with pytest.raises(ValueError, match=match):
+        verify_gain(red.reduced, res.K, res, n_draws=1, **kwargs)
