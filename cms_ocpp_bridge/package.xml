@@ -13,6 +13,7 @@
   <exec_depend>python3-jsonschema</exec_depend>
   <exec_depend>python3-ocpp-pip</exec_depend>
 
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

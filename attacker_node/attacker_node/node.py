@@ -121,7 +121,7 @@ class AttackerNode(Node):
 
     def diag_callback(self) -> None:
         counters = dict(answers=self.answers, unreadable_frames=self.unreadable_frames,
-                        **self.frames.counters("frame_"), **ru.matched_counters(self))
+                        **self.frames.counters("frame_"), **ru.node_counters(self))
         st = ct.pack_status(self.get_name(), "ok", counters, level=1 if self.unreadable_frames else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

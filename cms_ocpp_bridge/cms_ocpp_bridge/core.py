@@ -340,6 +340,7 @@ class CmsCounters:
     rejected: int = 0            # wrong size / non-finite command
     requests: int = 0            # OCPP requests built
     capped: int = 0              # commands scaled down by the resource cap
+    clipped: int = 0             # commands with a channel beyond its EV capacity (clipped)
     old_commands: int = 0        # repeats, or older than the newest command (never used)
     late_commands: int = 0       # commands for a frame already answered without them
     stale_answers: int = 0       # frames answered without a command (held set-points)
@@ -390,6 +391,8 @@ class CmsBridge:
         limit_w = config.capacity_p_mw[self.cluster_bus] * self._share * 1e6
         self.builder = OcppRequestBuilder(limit_w, config.ocpp_mode, config.validate_every)
         self._factor = self._draw_factor()
+        self._cap = np.empty(2 * n)                      # channel limits in u order
+        self._cap[0::2], self._cap[1::2] = config.capacity_p_mw, config.capacity_q_mvar
         if config.delay_mode == "fixed":
             self._fixed_delay = np.full(2 * n, config.delay_s)
 
@@ -437,6 +440,11 @@ class CmsBridge:
             if total > c.resource_cap_mw:
                 u = u * (c.resource_cap_mw / total)
                 self.counters.capped += 1
+        # no channel beyond its EV capacity (the OCPP limit of its clusters)
+        clipped = np.clip(u, -self._cap, self._cap)
+        if np.any(clipped != u):
+            self.counters.clipped += 1
+            u = clipped
         # bus -> clusters (W / var), quantize, send
         p_w = (c.baseline_p_mw + u[0::2])[self.cluster_bus] * self._share * 1e6
         q_var = u[1::2][self.cluster_bus] * self._share * 1e6

@@ -138,7 +138,7 @@ class CmsBridgeNode(Node):
         st = ct.pack_status(self.get_name(), "ok", dict(vars(c), clusters=self.core.n_clusters,
                                                    forged_refused=self.cmd_auth.refused,
                                                    **self.keeper.commands.counters("command_"),
-                                                   **ru.matched_counters(self)),
+                                                   **ru.node_counters(self)),
                             level=1 if c.rejected else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

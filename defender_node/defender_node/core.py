@@ -321,6 +321,9 @@ class Defender:
 
     def _control(self, seq: int, stamp_ns: int, dev: np.ndarray, x: np.ndarray) -> Command:
         raw = self.K @ x
+        if not np.all(np.isfinite(raw)):        # a huge estimate overflowed: unusable
+            self.counters.bad_estimates += 1
+            return self._fallback(seq, stamp_ns)
         self._bad_run = 0
         self._update_mode(dev, raw)
         if self.mode is Mode.ENGAGED:

@@ -141,7 +141,7 @@ class DefenderNode(Node):
         level = 2 if self.core.disarm_reason else 1 if (c.bad_frames or c.stale_answers) else 0
         counters = dict(vars(c), mode=self.core.mode.value, disarmed=self.core.disarm_reason or "no",
                         **{f"cmd_{k}": v for k, v in self.cmd_faults.counters.items()},
-                        **ru.matched_counters(self))
+                        **ru.node_counters(self))
         st = ct.pack_status(self.get_name(), self.core.mode.value, counters, level=level)
         self.pub_diag.publish(ct.pack_diagnostics(self._stamp_ns, [st]))
 

@@ -59,7 +59,7 @@ class ForgerNode(Node):
 
     def diag_callback(self) -> None:
         st = ct.pack_status(self.get_name(), "forging", dict(forged_sent=self.sent,
-                                                             **ru.matched_counters(self)))
+                                                             **ru.node_counters(self)))
         self.pub_diag.publish(ct.pack_diagnostics(0, [st]))
 
 

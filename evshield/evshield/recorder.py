@@ -156,7 +156,7 @@ class RecorderNode(Node):
                         forged_recorded=sum(self.writer.topics[t + FORGED_SUFFIX].count
                                             for t in SIGNED_TOPICS
                                             if t + FORGED_SUFFIX in self.writer.topics),
-                        **ru.matched_counters(self))
+                        **ru.node_counters(self))
         self.pub_diag.publish(ct.pack_diagnostics(time.time_ns(), [
             ct.pack_status(NODE_NAME, "recording", counters)]))
 

@@ -387,6 +387,14 @@ def stamp_to_ns(stamp) -> int:
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
+def _stamp_of(msg) -> int:
+    """A received message's stamp, ns; sim time starts at 0, so a negative one is refused."""
+    t_ns = stamp_to_ns(msg.header.stamp)
+    if t_ns < 0:
+        raise ContractError(f"negative stamp {t_ns} ns")
+    return t_ns
+
+
 def set_stamp(stamp, t_ns: int) -> None:
     """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
     if t_ns < 0:
@@ -471,7 +479,7 @@ def unpack_pmu(msg, names: bool = True) -> PmuFrame:
     st = _view(msg.effort)
     if st.shape != f.shape:
         raise ContractError(f"PMU frame: {st.shape[0]} STAT words for {f.shape[0]} frequencies")
-    return PmuFrame(seq=_seq_of(msg.header.frame_id), stamp_ns=stamp_to_ns(msg.header.stamp),
+    return PmuFrame(seq=_seq_of(msg.header.frame_id), stamp_ns=_stamp_of(msg),
                     f_hz=f, stat=st.astype(np.int64), names=tuple(msg.name) if names else ())
 
 
@@ -493,7 +501,7 @@ def check_pmu(f_hz: np.ndarray, stat: np.ndarray, n_gen: int | None = None,
     The same test is used by the observer and the defender, so they reject the
     same frames.
     """
-    if n_gen is not None and f_hz.shape != (n_gen,):
+    if (n_gen is not None and f_hz.shape != (n_gen,)) or f_hz.size == 0:
         return FrameReject.WRONG_SIZE
     st = np.asarray(stat).astype(np.int64)
     if np.any(st & STAT_DATA_ERROR_MASK):
@@ -551,7 +559,7 @@ def pack_state_estimate(seq: int, stamp_ns: int, x_hat: np.ndarray, names: Seque
 
 
 def unpack_state_estimate(msg, names: bool = True) -> StampedVector:
-    return StampedVector(seq=_seq_of(msg.header.frame_id), stamp_ns=stamp_to_ns(msg.header.stamp),
+    return StampedVector(seq=_seq_of(msg.header.frame_id), stamp_ns=_stamp_of(msg),
                          values=_view(msg.position).copy(), flags=np.empty(0, dtype=np.int64),
                          names=tuple(msg.name) if names else ())
 
@@ -585,7 +593,7 @@ def unpack_ev_command(msg, names: bool = True) -> StampedVector:
     fl = _view(msg.effort)
     if fl.size and fl.shape != u.shape:
         raise ContractError(f"EV command: {fl.size} flags for {u.size} channels")
-    return StampedVector(seq=_seq_of(msg.header.frame_id), stamp_ns=stamp_to_ns(msg.header.stamp),
+    return StampedVector(seq=_seq_of(msg.header.frame_id), stamp_ns=_stamp_of(msg),
                          values=u, flags=fl.astype(np.int64), names=tuple(msg.name) if names else ())
 
 
@@ -619,6 +627,9 @@ class PlantInput:
     names: tuple[str, ...] = ()
     until_ns: np.ndarray | None = None
 
+
+MAX_OFFSET_S = 1.0e6
+"""Longest effect offset (and validity) a plant input may carry, s."""
 
 NEVER_NS = np.iinfo(np.int64).max
 """``until_ns`` of an input without a validity."""
@@ -674,14 +685,16 @@ def unpack_plant_input(msg, names: bool = True) -> PlantInput:
         off = np.zeros_like(v)
     if off.shape != v.shape:
         raise ContractError(f"plant input: {off.size} offsets for {v.size} values")
-    eff = stamp_to_ns(msg.header.stamp) + np.rint(off * NS_PER_S).astype(np.int64)
+    if off.size and not (np.all(np.isfinite(off)) and off.min() >= 0 and off.max() <= MAX_OFFSET_S):
+        raise ContractError(f"plant input: effect offsets must be finite, in [0, {MAX_OFFSET_S:g}] s")
+    eff = _stamp_of(msg) + np.rint(off * NS_PER_S).astype(np.int64)
     valid = _view(msg.effort)
     if valid.size == 0:
         until = np.full(v.shape, NEVER_NS, dtype=np.int64)
     elif valid.shape != v.shape or not np.all(np.isfinite(valid)):
         raise ContractError(f"plant input: {valid.size} validities for {v.size} values, or not finite")
     else:
-        until = eff + np.rint(np.clip(valid, -1e6, 1e6) * NS_PER_S).astype(np.int64)
+        until = eff + np.rint(np.clip(valid, -MAX_OFFSET_S, MAX_OFFSET_S) * NS_PER_S).astype(np.int64)
     return PlantInput(seq=seq, frame_stamp_ns=frame_ns, effect_ns=eff, values=v,
                       names=tuple(msg.name) if names else (), until_ns=until)
 

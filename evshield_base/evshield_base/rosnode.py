@@ -136,6 +136,12 @@ UNDECODABLE_ATTR = "undecodable_messages"
 """Node attribute counting the messages :func:`subscription` could not deserialize."""
 
 
+def node_counters(node: Node) -> dict[str, int]:
+    """What every node reports in its diagnostics besides its own counters: the endpoint match
+    counts (:func:`matched_counters`) and the messages it could not decode."""
+    return {**matched_counters(node), UNDECODABLE_ATTR: getattr(node, UNDECODABLE_ATTR, 0)}
+
+
 def subscription(node: Node, topic, callback):
     """A subscription to a :class:`evshield_base.contract.Topic`: its type, name and QoS.
 

@@ -202,7 +202,8 @@ class InputSchedule:
         """Queue ``values`` taking effect per channel at ``effect_ns`` (rounded up), valid until
         ``until_ns`` (None: no validity)."""
         q = self.quantum_ns
-        eff = -(-np.asarray(effect_ns, dtype=np.int64) // q) * q
+        eff = np.minimum(np.asarray(effect_ns, dtype=np.int64), NEVER_NS - q)   # no int64 wrap
+        eff = -(-eff // q) * q
         until = (np.full(self.n, NEVER_NS, dtype=np.int64) if until_ns is None
                  else np.asarray(until_ns, dtype=np.int64))
         self._pending.append((eff, np.asarray(values, dtype=float), until))

@@ -213,7 +213,7 @@ class GridSimNode(Node):
     def diag_callback(self) -> None:
         counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq,
                         **{f"pmu_{k}": v for k, v in self.pmu_faults.counters.items()},
-                        **ru.matched_counters(self))
+                        **ru.node_counters(self))
         st = ct.pack_status(self.get_name(), self.state, counters,
                             level=1 if self.core.counters.missed_deadlines else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self.core.t_ns, [st]))

@@ -109,16 +109,23 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
         seen["applied"].append(a.seq)
         seen["applied_finite"] = seen.get("applied_finite", True) and bool(np.all(np.isfinite(a.values)))
 
+    def deep(topic):
+        # the contract's QoS with a deep reader history: this monitor is not in the loop, and
+        # under load its executor can fall more than 10 frames behind the plant
+        q = ct.qos_profile(topic)
+        q.depth = 5000
+        return q
+
     subs = [] if not watch_data else [
-        node.create_subscription(ct.msg_class(ct.PMU), ct.PMU.name, on_pmu, ct.qos_profile(ct.PMU)),
+        node.create_subscription(ct.msg_class(ct.PMU), ct.PMU.name, on_pmu, deep(ct.PMU)),
         node.create_subscription(ct.msg_class(ct.EV_COMMAND), ct.EV_COMMAND.name, on_cmd,
-                                 ct.qos_profile(ct.EV_COMMAND)),
+                                 deep(ct.EV_COMMAND)),
         node.create_subscription(ct.msg_class(ct.EV_APPLIED), ct.EV_APPLIED.name,
                                  on_applied,
-                                 ct.qos_profile(ct.EV_APPLIED)),
+                                 deep(ct.EV_APPLIED)),
         node.create_subscription(ct.msg_class(ct.ATTACK), ct.ATTACK.name,
                                  lambda m: seen["attack"].append(ct.unpack_plant_input(m, False).seq),
-                                 ct.qos_profile(ct.ATTACK))]
+                                 deep(ct.ATTACK))]
     subs += [
         node.create_subscription(ct.msg_class(ct.RUN_STATUS), ct.RUN_STATUS.name,
                                  lambda m: seen["status"].append(ct.unpack_status(m)),

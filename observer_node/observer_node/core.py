@@ -37,6 +37,10 @@ import numpy as np
 from evshield_base.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu, synced_mask
 
 
+MAX_GAP_FRAMES = 1000
+"""A gap of more frames than this restarts the estimate from zero instead of predicting over it."""
+
+
 class ObserverError(ValueError):
     """Bad gain file, dimensions or configuration of the observer."""
 
@@ -201,7 +205,13 @@ class StateObserver:
             return None
         # time update from the last processed frame up to this one
         x = self._x_filt
-        if self._last_seq is not None:
+        if self._last_seq is not None and seq - self._last_seq > MAX_GAP_FRAMES:
+            # so long without frames that the prediction means nothing (and would take long):
+            # start again from zero
+            c.skipped_frames += seq - self._last_seq - 1
+            c.resets += 1
+            x = np.zeros(self.m.n_states)
+        elif self._last_seq is not None:
             if seq - self._last_seq > 1:
                 c.skipped_frames += seq - self._last_seq - 1
             Ad, Bd = self.m.Ad, self.m.Bd

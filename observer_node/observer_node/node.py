@@ -129,7 +129,7 @@ class ObserverNode(Node):
         c = self.core.counters
         st = ct.pack_status(self.get_name(), "ok" if not c.rejected else "rejected frames",
                             dict(vars(c), forged_refused=self.cmd_auth.refused,
-                                 **ru.matched_counters(self)), level=1 if c.rejected or c.missing_inputs else 0)
+                                 **ru.node_counters(self)), level=1 if c.rejected or c.missing_inputs else 0)
         self.pub_diag.publish(ct.pack_diagnostics(self._last_stamp_ns, [st]))
 
 
