@@ -15,6 +15,7 @@ plant:
   case: ''
   pss: true
   frame_period_s: 0.01
+  input_timing: average
 controller:
   gain_file: ../offline_synthesis/offline_synthesis/gains/mixed_robust
   enabled: true
@@ -52,7 +53,8 @@ ev:
   include_private: false
 faults:
   nan_frame_s: null
-  kill_node: null
+  seed: 0
+  inject: []
 metrics:
   window_start_s: null
 nodes:

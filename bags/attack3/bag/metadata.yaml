@@ -4,10 +4,10 @@ rosbag2_bagfile_information:
   relative_file_paths:
   - bag_0.mcap
   duration:
-    nanoseconds: 19280947317
+    nanoseconds: 21914380375
   starting_time:
-    nanoseconds_since_epoch: 1797361600487046212
-  message_count: 18257
+    nanoseconds_since_epoch: 1797374439131044199
+  message_count: 18341
   topics_with_message_count:
   - topic_metadata:
       name: /rosout
@@ -30,7 +30,7 @@ rosbag2_bagfile_information:
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 19
+    message_count: 18
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -51,10 +51,69 @@ rosbag2_bagfile_information:
           sec: 2147483647
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 106
+    message_count: 191
+  - topic_metadata:
+      name: /evshield/ev_command
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 3001
   - topic_metadata:
       name: /evshield/state_estimate
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 3001
+  - topic_metadata:
+      name: /evshield/ev_applied
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
       offered_qos_profiles:
@@ -185,59 +244,15 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
     message_count: 3001
-  - topic_metadata:
-      name: /evshield/ev_applied
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 3001
-  - topic_metadata:
-      name: /evshield/ev_command
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 3001
   compression_format: ''
   compression_mode: ''
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797361600487046212
+      nanoseconds_since_epoch: 1797374439131044199
     duration:
-      nanoseconds: 19280947317
-    message_count: 18257
+      nanoseconds: 21914380375
+    message_count: 18341
   custom_data:
     recorder: evshield_recorder
   ros_distro: jazzy

@@ -10,5 +10,5 @@
     start_s: 5.0
     stop_s: -1.0
     frame_period_s: 0.01
-    linear_model_path: /work/main/offline_synthesis/offline_synthesis/case/ieee39_linear.npz
+    linear_model_path: /work/main/.venv/lib/python3.12/site-packages/offline_synthesis/case/ieee39_linear.npz
     lambda_att: 0.3

@@ -1,3 +1,3 @@
 /**:
   ros__parameters:
-    output: /tmp/bagrec/attack3/bag
+    output: /tmp/rec/attack3/bag

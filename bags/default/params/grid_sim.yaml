@@ -5,6 +5,7 @@
     case_path: ''
     linear_model_path: ''
     frame_period_s: 0.01
+    input_timing: average
     end_time_s: 30.0
     realtime: false
     attack_buses:
@@ -14,6 +15,8 @@
     - 29
     inject_nan_seq: -1
     wait_for_start: true
-    min_subscribers: 4
+    min_subscribers: 5
     exit_on_finish: true
     status_period_s: 0.25
+    faults: '[]'
+    faults_seed: 0

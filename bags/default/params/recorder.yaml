@@ -1,3 +1,3 @@
 /**:
   ros__parameters:
-    output: /tmp/bagrec/default/bag
+    output: /tmp/rec/default/bag
