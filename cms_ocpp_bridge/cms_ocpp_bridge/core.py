@@ -70,14 +70,16 @@ ACTION = "SetChargingProfile"
 class Quantizer(Protocol):
     """Maps cluster set-points to what the clusters can realize (hook for paper section 5.4)."""
 
-    def quantize(self, p_w: np.ndarray, q_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``p_w``, ``q_var``: (n_clusters,) W / var; return the realizable values."""
+    def quantize(self, p_w: np.ndarray, q_var: np.ndarray, limit_w: np.ndarray,
+                 limit_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``p_w``, ``q_var``: (n_clusters,) deviations from the operating point, W / var, within
+        ``[-limit, +limit]``; return the realizable values, still within the limits."""
 
 
 class IdentityQuantizer:
     """No quantization (continuous EV load)."""
 
-    def quantize(self, p_w, q_var):
+    def quantize(self, p_w, q_var, limit_w=None, limit_var=None):
         return p_w, q_var
 
 
@@ -87,7 +89,8 @@ class ClusterQuantizer:
     The utility addresses home and public EVCSs in clusters of ``evs_per_cluster``
     EVs and cannot tell them apart, so each set-point is a whole number of
     clusters, each switched by ``evs_per_cluster x rate_kw``: every request
-    cluster's P (W) and Q (var) is rounded to the nearest multiple of that unit.
+    cluster's P (W) and Q (var) deviation is rounded to the nearest multiple of that
+    unit, or towards zero where the nearest would exceed the cluster's capacity.
 
     Parameters
     ----------
@@ -102,9 +105,14 @@ class ClusterQuantizer:
             raise CmsError(f"rate_kw must be finite and > 0, got {rate_kw}")
         self.unit_w = float(evs_per_cluster) * float(rate_kw) * 1e3    # W per cluster
 
-    def quantize(self, p_w, q_var):
+    def quantize(self, p_w, q_var, limit_w, limit_var):
         u = self.unit_w
-        return np.round(p_w / u) * u, np.round(q_var / u) * u
+
+        def whole(x, limit):
+            q = np.round(x / u) * u
+            over = np.abs(q) > np.asarray(limit) * (1 + 1e-12)
+            return np.where(over, np.fix(x / u) * u, q)
+        return whole(p_w, limit_w), whole(q_var, limit_var)
 
 
 class OcppSink(Protocol):
@@ -389,6 +397,8 @@ class CmsBridge:
         self.cluster_bus = np.repeat(np.arange(n), cl)
         self._share = 1.0 / cl[self.cluster_bus]          # each cluster's share of its bus
         limit_w = config.capacity_p_mw[self.cluster_bus] * self._share * 1e6
+        self._limit_w = limit_w
+        self._limit_var = config.capacity_q_mvar[self.cluster_bus] * self._share * 1e6
         self.builder = OcppRequestBuilder(limit_w, config.ocpp_mode, config.validate_every)
         self._factor = self._draw_factor()
         self._cap = np.empty(2 * n)                      # channel limits in u order
@@ -445,10 +455,12 @@ class CmsBridge:
         if np.any(clipped != u):
             self.counters.clipped += 1
             u = clipped
-        # bus -> clusters (W / var), quantize, send
-        p_w = (c.baseline_p_mw + u[0::2])[self.cluster_bus] * self._share * 1e6
+        # bus -> clusters (W / var): the deviation is quantized (whole clusters switched from
+        # the operating point, never beyond a cluster's capacity), the baseline added, sent
+        dp_w = u[0::2][self.cluster_bus] * self._share * 1e6
         q_var = u[1::2][self.cluster_bus] * self._share * 1e6
-        p_w, q_var = self.quantizer.quantize(p_w, q_var)
+        dp_w, q_var = self.quantizer.quantize(dp_w, q_var, self._limit_w, self._limit_var)
+        p_w = c.baseline_p_mw[self.cluster_bus] * self._share * 1e6 + dp_w
         payloads = self.builder.build(p_w, q_var)
         if payloads:
             self.sink.send(payloads)
@@ -456,7 +468,7 @@ class CmsBridge:
         # clusters -> bus: what the EVs apply (deviation from the operating point)
         n = c.n_ev
         realized = np.empty(2 * n)
-        realized[0::2] = np.bincount(self.cluster_bus, weights=p_w, minlength=n) * 1e-6 - c.baseline_p_mw
+        realized[0::2] = np.bincount(self.cluster_bus, weights=dp_w, minlength=n) * 1e-6
         realized[1::2] = np.bincount(self.cluster_bus, weights=q_var, minlength=n) * 1e-6
         if c.uncertainty_per_frame and c.uncertainty > 0:
             self._factor = self._draw_factor()

@@ -79,7 +79,7 @@ def test_uncertainty_bounds_and_resource_cap():
 
 def test_quantizer_hook_is_used():
     class Whole:
-        def quantize(self, p_w, q_var):
+        def quantize(self, p_w, q_var, limit_w, limit_var):
             return np.round(p_w / 1e6) * 1e6, q_var
     cms = CmsBridge(CmsConfig(capacity_p_mw=CAP, capacity_q_mvar=CAP, clusters_per_bus=np.array([1, 1])),
                     quantizer=Whole())

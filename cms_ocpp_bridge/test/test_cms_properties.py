@@ -83,10 +83,6 @@ def test_applied_is_finite_and_within_capacity_for_any_finite_command(case):
         assert within(config, CmsBridge(config).process(u).applied)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ClusterQuantizer rounds each cluster set-point to the nearest whole number of cluster "
-    "units, so a command within the capacity is applied above it when the capacity is not a "
-    "multiple of the unit (capacity 0.2 MW, one cluster of 10 EVs x 24 kW: 0.2 MW -> 0.24 MW)"))
 @PROPS
 @given(configs().flatmap(lambda c: st.tuples(st.just(c), commands_within_capacity(c))),
        st.integers(1, 20), st.sampled_from([7.4, 11.0, 24.0, 50.0]))
