@@ -398,7 +398,9 @@ def run_study(out_dir: Path, work_dir: Path, quick: bool, only: list[str] | None
                 shutil.rmtree(run_dir)
             run_dir.mkdir(parents=True)
             (run_dir / "scenario.json").write_text(json.dumps(sc.to_nested(), indent=1))
-            run_once(sc, run_dir, label=row.key, progress=progress)
+            outcome = run_once(sc, run_dir, label=row.key, progress=progress)
+            if outcome.error == "interrupted":
+                raise KeyboardInterrupt            # Ctrl-C stops the study, not only the row
         res = judge(row, run_dir, ref, unmit, period)
         if row.key == "nomit":
             unmit = res["max_hz"]

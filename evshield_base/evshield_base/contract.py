@@ -235,12 +235,15 @@ class QosSpec:
 
 
 QOS_FRAME = QosSpec(
-    Reliability.RELIABLE, Durability.VOLATILE, 10,
+    Reliability.RELIABLE, Durability.VOLATILE, 1000,
     "lock-step runs must be deterministic and the recorder must keep every frame: a lost "
-    "frame would stall a frame until the deadline. Only one frame is in flight in lock-step, so "
-    "reliability costs nothing; a BEST_EFFORT subscriber (e.g. a live plot) still matches.")
+    "frame would stall a frame until the deadline. In lock-step one frame is in flight, but a "
+    "plant that does not wait (a dead node, a withheld frame, realtime mode) can run ahead of a "
+    "slow reader on a loaded machine: a keep_last writer overwrites samples a reader has not "
+    "acknowledged, so the history holds 10 s of frames (with 10 it lost 12-17 frames from the "
+    "bag under a load of 7 on 2 cores). A BEST_EFFORT subscriber (e.g. a live plot) still matches.")
 QOS_CLOCK = QosSpec(
-    Reliability.RELIABLE, Durability.VOLATILE, 10,
+    Reliability.RELIABLE, Durability.VOLATILE, 1000,
     "rclpy's TimeSource subscribes BEST_EFFORT depth 1, which matches a RELIABLE writer; "
     "RELIABLE lets the recorder keep every tick.")
 QOS_LATCHED = QosSpec(
