@@ -495,7 +495,7 @@ def report_markdown(results: list[dict], quick: bool, base: dict, unmit: float |
               "70 Hz drives its frequency feedback to its ±200 MW per-bus saturation for the "
               "0.5 s the defender is holding.",
               "- Killing the defender, the CMS bridge or the observer removes the mitigation, so "
-              "attack 3 grows again (0.05 Hz by the end of the run); a killed attacker's last "
+              "attack 3 grows again from the kill on (its max |Δf| column); a killed attacker's last "
               "set-point is held. A restarted node rejoins (the times include the process start, "
               "1 s after the kill, and ROS discovery, in wall time at the run's speed) and the "
               "last 5 s are mitigated again.",
