@@ -9,12 +9,11 @@ domain 63) and its state restored before each example.
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "evshield_base" / "test"))
-from ros_fuzz import (FUZZ, Pristine, build_node, cdr_bytes, joint_state, joint_states,  # noqa: E402
+from ros_fuzz import (deliver, fuzz_subscriptions, FUZZ, Pristine, build_node, joint_state, joint_states,  # noqa: E402
                       ros_context)
 
 from cms_ocpp_bridge.node import CmsBridgeNode  # noqa: E402
@@ -47,42 +46,23 @@ def messages(well_formed):
     return st.lists(st.one_of(cmd, pmu), min_size=1, max_size=8)
 
 
-def deliver(node, pristine, msgs):
-    """Fresh node state, then the messages to their callbacks; nothing may raise."""
-    pristine.restore()
-    callbacks = {name: getattr(node, name) for name in CALLBACKS}
-    with np.errstate(all="ignore"):
-        for which, msg in msgs:
-            callbacks[which](msg)
-
-
 def test_callbacks_never_raise_for_well_formed_messages(node):
     pristine = Pristine(node)
-    FUZZ(given(messages(True))(lambda msgs: deliver(node, pristine, msgs)))()
+    FUZZ(given(messages(True))(lambda msgs: deliver(node, pristine, CALLBACKS, msgs)))()
 
 
 def test_callbacks_never_raise_for_any_message(node):
     pristine = Pristine(node)
 
-    @settings(FUZZ, report_multiple_bugs=False)      # one exception, for xfail's raises=
+    @settings(FUZZ, report_multiple_bugs=False)      # report one failure, shrunk
     @given(messages(False))
     @example([("command_callback", joint_state("0", -1, 0, (), [0.0] * 38, [], [0.0] * 38))])
     @example([("command_callback", joint_state("0", 0, 0, (), [1e303] * 38, [], [0.0] * 38))])
     def check(msgs):
-        deliver(node, pristine, msgs)
+        deliver(node, pristine, CALLBACKS, msgs)
     check()
 
 
 def test_fuzzed_cdr_into_each_subscription_never_raises(node):
     pristine = Pristine(node)
-    subs = [s for s in node.subscriptions if s.topic_name in TOPICS]
-    assert len(subs) == len(TOPICS)
-    base = st.one_of(*(joint_states(sizes, near, well_formed=True) for sizes, near in BASE))
-
-    @FUZZ
-    @given(st.integers(0, len(subs) - 1), cdr_bytes(base))
-    def check(i, data):
-        pristine.restore()
-        with np.errstate(all="ignore"):
-            subs[i].callback(data)           # deserialize (raw=True), then the node's callback
-    check()
+    fuzz_subscriptions(node, pristine, TOPICS, BASE)

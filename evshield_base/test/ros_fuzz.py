@@ -18,7 +18,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, settings, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from evshield_base import contract as ct
 from evshield_base import rosnode as ru
@@ -205,3 +205,30 @@ def cdr_bytes(messages):
         return bytes(data)
 
     return st.one_of(st.binary(max_size=96), mutated())
+
+
+def deliver(node, pristine, callbacks, msgs):
+    """Fresh node state (``pristine.restore()``), then each ``(callback name, message)`` of
+    ``msgs`` to that callback of ``node`` (one of ``callbacks``); nothing may raise."""
+    pristine.restore()
+    handlers = {name: getattr(node, name) for name in callbacks}
+    with np.errstate(all="ignore"):
+        for which, msg in msgs:
+            handlers[which](msg)
+
+
+def fuzz_subscriptions(node, pristine, topics, base):
+    """Fuzzed CDR bytes (:func:`cdr_bytes` of JointStates shaped like ``base``, a list of
+    ``(sizes, near)``) through each subscription of ``node`` on ``topics``: deserialized by
+    the raw wrapper, then the node's callback; nothing may raise."""
+    subs = [s for s in node.subscriptions if s.topic_name in topics]
+    assert len(subs) == len(topics)
+    messages = st.one_of(*(joint_states(sizes, near, well_formed=True) for sizes, near in base))
+
+    @FUZZ
+    @given(st.integers(0, len(subs) - 1), cdr_bytes(messages))
+    def check(i, data):
+        pristine.restore()
+        with np.errstate(all="ignore"):
+            subs[i].callback(data)           # deserialize (raw=True), then the node's callback
+    check()
