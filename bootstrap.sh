@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-PACKAGES=(offline_synthesis evshield_base grid_sim_node observer_node defender_node cms_ocpp_bridge attacker_node evshield)
+PACKAGES=(offline_synthesis evshield_base grid_sim_node observer_node defender_node cms_ocpp_bridge evcs_sim attacker_node evshield)
 VENV=.venv
 
 find_python() {

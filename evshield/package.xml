@@ -17,6 +17,7 @@
   <exec_depend>observer_node</exec_depend>
   <exec_depend>defender_node</exec_depend>
   <exec_depend>cms_ocpp_bridge</exec_depend>
+  <exec_depend>evcs_sim</exec_depend>
   <exec_depend>attacker_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

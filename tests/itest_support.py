@@ -25,7 +25,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("evshield", "evshield_base", "offline_synthesis", "grid_sim_node", "observer_node", "defender_node",
-            "cms_ocpp_bridge", "attacker_node")
+            "cms_ocpp_bridge", "evcs_sim", "attacker_node")
 GAIN_FILE = Path(os.environ.get("EVSHIELD_TEST_GAIN_FILE") or
                  REPO / "offline_synthesis" / "offline_synthesis" / "gains" / "mixed_robust")
 """The committed gain file; ``EVSHIELD_TEST_GAIN_FILE`` points elsewhere (development stand-ins)."""

@@ -30,11 +30,14 @@ THIRD_PARTY = {
     "websockets": "python3-websockets-pip", "hypothesis": "python3-hypothesis",
     "openpyxl": "python3-openpyxl", "zstandard": "python3-zstandard", "PIL": "python3-pil",
     "psutil": "python3-psutil", "kvxopt": "python3-kvxopt-pip",
+    "cryptography": "python3-cryptography",
 }
 #: Test helper modules (imported by name from a test folder's sys.path).
 TEST_HELPERS = {p.stem for d in ("test", "tests") for p in REPO.glob(f"*/{d}/*.py")}
-#: Packages the launcher starts by module name (``python -m evshield.noderun PKG.node``).
-LAUNCHED = {"grid_sim_node", "observer_node", "defender_node", "cms_ocpp_bridge", "attacker_node"}
+#: Packages the launcher starts by module name (``python -m evshield.noderun PKG.node``, and the
+#: charging stations of a websocket run, ``python -m evcs_sim``).
+LAUNCHED = {"grid_sim_node", "observer_node", "defender_node", "cms_ocpp_bridge", "attacker_node",
+            "evcs_sim"}
 
 
 def workspace_packages() -> dict[str, Path]:
@@ -90,7 +93,7 @@ PACKAGES = workspace_packages()
 
 def test_every_package_of_the_repo_is_in_the_workspace():
     expected = {"offline_synthesis", "evshield_base", "grid_sim_node", "observer_node",
-                "defender_node", "cms_ocpp_bridge", "attacker_node", "evshield"}
+                "defender_node", "cms_ocpp_bridge", "evcs_sim", "attacker_node", "evshield"}
     assert expected <= set(PACKAGES), sorted(expected - set(PACKAGES))
 
 
@@ -124,3 +127,6 @@ def test_layers_have_no_cycle_and_the_nodes_sit_between_base_and_tools():
     assert graph["offline_synthesis"] == set()                   # pure numerics: no ROS package
     for n in nodes:
         assert "evshield" not in graph[n], f"{n} depends on the tool package"
+    # the charging stations are the CMS bridge's peers: on top of it, under the tools, no ROS
+    assert order.index("cms_ocpp_bridge") < order.index("evcs_sim") < order.index("evshield")
+    assert "rclpy" not in graph["evcs_sim"] and "rclpy" not in declared(PACKAGES["evcs_sim"])[0]

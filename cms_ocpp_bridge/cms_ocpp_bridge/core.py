@@ -111,7 +111,7 @@ class ClusterQuantizer:
         def whole(x, limit):
             q = np.round(x / u) * u
             over = np.abs(q) > np.asarray(limit) * (1 + 1e-12)
-            return np.where(over, np.fix(x / u) * u, q)
+            return np.where(over, np.trunc(x / u) * u, q)
         return whole(p_w, limit_w), whole(q_var, limit_var)
 
 
@@ -431,13 +431,14 @@ class CmsBridge:
         d = np.clip(d, 0.0, c.delay_max_s)   # in the (unlikely) case redrawing did not finish
         return np.repeat(d, 2) if c.delay_per == "bus" else d
 
-    def process(self, u: np.ndarray) -> CmsResult:
-        """Handle one defender command ``u`` (2 n_ev,) MW / Mvar.
+    def limit(self, u: np.ndarray) -> np.ndarray:
+        """Check a command ``u`` (2 n_ev,) MW / Mvar and apply the resource cap and each channel's
+        EV capacity (the OCPP limit of its clusters); counted in :attr:`counters`.
 
         Raises
         ------
         CmsError
-            Wrong size or non-finite command (nothing is sent).
+            Wrong size or non-finite command.
         """
         c = self.config
         u = np.asarray(u, dtype=float)
@@ -450,11 +451,22 @@ class CmsBridge:
             if total > c.resource_cap_mw:
                 u = u * (c.resource_cap_mw / total)
                 self.counters.capped += 1
-        # no channel beyond its EV capacity (the OCPP limit of its clusters)
         clipped = np.clip(u, -self._cap, self._cap)
         if np.any(clipped != u):
             self.counters.clipped += 1
             u = clipped
+        return u
+
+    def process(self, u: np.ndarray) -> CmsResult:
+        """Handle one defender command ``u`` (2 n_ev,) MW / Mvar.
+
+        Raises
+        ------
+        CmsError
+            Wrong size or non-finite command (nothing is sent).
+        """
+        c = self.config
+        u = self.limit(u)
         # bus -> clusters (W / var): the deviation is quantized (whole clusters switched from
         # the operating point, never beyond a cluster's capacity), the baseline added, sent
         dp_w = u[0::2][self.cluster_bus] * self._share * 1e6
@@ -509,18 +521,31 @@ class SetpointKeeper:
         CmsError
             Wrong size or non-finite command.
         """
+        if not self.take_command(seq):
+            return None
+        res = self.bridge.process(u)
+        res.validity_s = np.full(res.applied.shape, self.validity_ns / NS_PER_S)
+        return self.commit(stamp_ns, res)
+
+    def take_command(self, seq: int) -> bool:
+        """The command for frame ``seq`` came: True if it is to be processed (not old, the frame
+        not answered yet); the frame then counts as answered."""
         if not self.commands.take(seq):
             self.bridge.counters.old_commands += 1
-            return None
+            return False
         self._cmd_at = self._frames_seen
         if seq <= self.answered:
             self.bridge.counters.late_commands += 1
-            return None
-        res = self.bridge.process(u)
+            return False
         self.answered = seq
+        return True
+
+    def commit(self, stamp_ns: int, res: CmsResult) -> CmsResult:
+        """What the EVs apply for a taken command's frame (``res.validity_s`` per channel, s):
+        held from now on for frames that come without a command."""
         self._held = res.applied.copy()
-        self._until = stamp_ns + np.rint(res.delay_s * NS_PER_S).astype(np.int64) + self.validity_ns
-        res.validity_s = np.full(res.applied.shape, self.validity_ns / NS_PER_S)
+        self._until = (stamp_ns + np.rint(res.delay_s * NS_PER_S).astype(np.int64)
+                       + np.rint(np.asarray(res.validity_s) * NS_PER_S).astype(np.int64))
         return res
 
     def on_frame(self, seq: int, stamp_ns: int, again: bool = False) -> CmsResult | None:

@@ -66,6 +66,9 @@ def preflight(sc: scn.Scenario) -> None:
 
     from .session import node_parameters
 
+    if sc["ocpp.transport"] == "websocket" and sc["ocpp.pki_dir"]:
+        from .ocpp_link import check_pki
+        check_pki(sc)
     params = {**PARAMS, **node_parameters(sc, Path("bag"))["attacker"]}
     try:
         strategy_from_params(params)
@@ -203,6 +206,9 @@ def write_results(sc: scn.Scenario, run_dir: Path, out, base=None, baseline_seri
     extra = {"scenario": sc.name, "run_dir": str(run_dir), "ok": out.ok,
              "error": out.error, "wall_s": out.wall_s, "rtf": out.rtf,
              "discovery_s": out.ready_s}
+    if sc["ocpp.transport"] == "websocket":       # the measured link delay per station
+        from .ocpp_link import collect
+        extra["ocpp_link"] = collect(run_dir)
     m.write_json(run_dir / "metrics.json", extra)
     what = ("no attack" if sc["attack.type"] == "none" else
             f"{sc['attack.type']} attack {sc['attack.magnitude_mw']:g} MW at t = {sc['attack.start_s']:g} s")

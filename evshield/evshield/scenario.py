@@ -197,6 +197,35 @@ def _path(key: str, v: Any):
     return v
 
 
+def _station_faults(key: str, v: Any):
+    """``ocpp.station_faults``: a list of {station, reject_every, disconnect_after, offline_s,
+    credential} mappings (station ids as :func:`cms_ocpp_bridge.link.station_ids` makes them)."""
+    if v is None:
+        return []
+    if not isinstance(v, list):
+        raise ScenarioError(f"{key}: expected a list of mappings, got {v!r}")
+    keys = {"station": str, "reject_every": int, "disconnect_after": int, "offline_s": (int, float),
+            "credential": str}
+    out = []
+    for i, f in enumerate(v):
+        where = f"{key}[{i}]"
+        if not isinstance(f, dict) or "station" not in f:
+            raise ScenarioError(f"{where}: expected a mapping with a 'station' id, got {f!r}")
+        for k, x in f.items():
+            if k not in keys:
+                raise ScenarioError(f"{where}: unknown key {k!r} (known: {', '.join(keys)})")
+            if isinstance(x, bool) or not isinstance(x, keys[k]) or (
+                    not isinstance(x, str) and (not math.isfinite(x) or x < 0)):
+                raise ScenarioError(f"{where}.{k}: bad value {x!r}")
+        if f.get("credential", "wrong_password") not in CREDENTIAL_FAULTS:
+            raise ScenarioError(f"{where}.credential: expected one of {', '.join(CREDENTIAL_FAULTS)}, "
+                                f"got {f['credential']!r}")
+        out.append(dict(f))
+    return out
+
+
+#: ``ocpp.station_faults[].credential``: how a station's credentials are wrong.
+CREDENTIAL_FAULTS = ("wrong_password", "foreign_cert", "expired_cert")
 DELAY_TYPES = ("fixed", "gaussian")
 
 FIELDS: tuple[Field, ...] = (
@@ -260,6 +289,22 @@ FIELDS: tuple[Field, ...] = (
     Field("ev.time_of_day_h", None, _num(0.0, 24.0, allow_none=True),
           "EV capacity per bus from the fleet model at this hour (null = ev.fleet_mw by load)"),
     Field("ev.include_private", False, _bool, "with ev.time_of_day_h: private EVCSs count too"),
+    Field("ocpp.transport", "none", _choice("none", "websocket"),
+          "CMS -> EVs: 'none' (delay and uncertainty modelled in the bridge) or 'websocket' "
+          "(an OCPP 2.1 CSMS on 127.0.0.1 and evcs_sim stations; the delay is measured)"),
+    Field("ocpp.security_profile", 2, _int(1, 3),
+          "websocket: 1 plain ws (loopback only), 2 TLS + Basic auth, 3 mutual TLS"),
+    Field("ocpp.stations_per_bus", 1, _int(1, 100), "websocket: charging stations per EV bus"),
+    Field("ocpp.processes", 1, _int(1, 16), "websocket: station processes (asyncio tasks in each)"),
+    Field("ocpp.pki_dir", "", _path,
+          "websocket: a PKI folder of your own (cms_ocpp_bridge.pki layout; '' = a new CA and "
+          "certificates in the run folder)"),
+    Field("ocpp.answer_timeout_s", 0.25, _num(0.0, 10.0, open_lo=True),
+          "websocket: a round waits this long for its stations' reports, wall s"),
+    Field("ocpp.validate_every", 0, _int(0, 1000000),
+          "websocket: schema-validate the first message of each kind and every n-th after it"),
+    Field("ocpp.station_faults", [], _station_faults,
+          "websocket: per-station faults: reject_every, disconnect_after + offline_s, credential"),
     Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
     Field("faults.seed", 0, _int(0, 2**31 - 1), "seed of the random fault choices"),
     Field("faults.inject", [], _faults, "faults injected into the running graph (list; kinds and "
@@ -416,6 +461,16 @@ def from_dict(data: Any, source: Path | None = None, base_dir: Path | None = Non
             raise ScenarioError(f"{where}: a plant stall needs ros.mode realtime")
         if f.kind == "kill" and f["node"] == "grid_sim" and f["restart_after_s"] is not None:
             raise ScenarioError(f"{where}: the plant cannot be restarted (its state would be lost)")
+    if values["ocpp.station_faults"]:
+        from cms_ocpp_bridge.link import station_ids
+        from evshield_base import contract
+        known = station_ids(contract.EV_BUSES, values["ocpp.stations_per_bus"])
+        for i, f in enumerate(values["ocpp.station_faults"]):
+            if f["station"] not in known:
+                raise ScenarioError(f"{label}: ocpp.station_faults[{i}].station: no station "
+                                    f"{f['station']!r} (ids {known[0]} ... {known[-1]})")
+        if values["ocpp.transport"] != "websocket":
+            raise ScenarioError(f"{label}: ocpp.station_faults need ocpp.transport websocket")
     base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
     return Scenario(values, source, base)
 

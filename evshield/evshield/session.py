@@ -338,6 +338,9 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     if from_install is not None:
         env = install_tree.install_env(from_install, env)
     specs = []
+    if sc["ocpp.transport"] == "websocket":           # CA, port, stations (evcs_sim processes)
+        from . import ocpp_link
+        specs += ocpp_link.prepare(sc, run_dir, params["cms_ocpp_bridge"], python=python)
     for role in START_ORDER:
         pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role]).resolve()
         argv = (install_tree.node_argv(role, pfile, env) if from_install is not None else
@@ -463,9 +466,17 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),
         "died": sorted(survivors_dead), "node_counters": graph.diagnostics,
         "forged_refused": forged_refused(graph.diagnostics),
-        "domain_id": sc["ros.domain_id"], "defender_enabled": defender_enabled},
+        "domain_id": sc["ros.domain_id"], "defender_enabled": defender_enabled,
+        "ocpp": _ocpp_summary(sc, run_dir)},
         indent=2) + "\n", encoding="utf-8")
     return outcome
+
+
+def _ocpp_summary(sc: Scenario, run_dir: Path) -> dict | None:
+    if sc["ocpp.transport"] != "websocket":
+        return None
+    from .ocpp_link import collect
+    return collect(run_dir)
 
 
 def forged_refused(diagnostics: dict[str, dict[str, str]]) -> dict[str, int]:

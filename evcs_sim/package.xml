@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>evcs_sim</name>
+  <version>0.1.0</version>
+  <description>Simulated EV charging stations: OCPP 2.1 clients (security profiles 1-3) that answer the CMS bridge's SetChargingProfile set-points over a real WebSocket.</description>
+  <maintainer email="evshield@example.com">EV-Shield</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>evshield_base</exec_depend>
+  <exec_depend>cms_ocpp_bridge</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-ocpp-pip</exec_depend>
+  <exec_depend>python3-websockets-pip</exec_depend>
+
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
