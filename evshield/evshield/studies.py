@@ -181,7 +181,18 @@ def delay_case_list() -> list[Case]:
                              "type": "gaussian", "mean_ms": 5.0, "std_ms": 2.5, "max_ms": 10.0,
                              "per": "channel"}}), "d_nomit",
                          "max 0.026 (98.4 %), mean 0.013 Hz (98.8 %)" if ctl == "mixed" else ""))
+    for mode, what in (("lockstep", "lock-step"), ("realtime", "realtime, frames every 10 ms")):
+        rows.append(Case(OCPP_ROWS[mode], "delays",
+                         f"attack 3, robust mixed, real OCPP 2.1 link ({OCPP_LINK_LABEL}), {what}",
+                         _merge(_attack(3), _ctl("mixed"), {"ros": {"mode": mode},
+                                                            "ocpp": dict(OCPP_LINK)}), "d_nomit"))
     return rows
+
+
+#: The real-link rows of the delay study: WebSocket + TLS with Basic auth, one station per bus.
+OCPP_LINK = {"transport": "websocket", "security_profile": 2, "stations_per_bus": 1}
+OCPP_LINK_LABEL = "WebSocket + TLS, security profile 2, 19 stations, measured delay"
+OCPP_ROWS = {"lockstep": "d_mixed_ocpp", "realtime": "d_mixed_ocpp_rt"}
 
 
 #: The ``--quick`` subset of the delay study: the mixed controller at 0 and 10 ms.
@@ -203,7 +214,26 @@ def delay_table_markdown(results: list[CaseResult]) -> str:
                                 f"{g['reduction_pct']['max']:.1f} % / {g['reduction_pct']['mean']:.1f} % "
                                 "eliminated (max / mean)")
         lines.append(f"| robust {ctl} | " + " | ".join(cells) + f" | {gs} |")
-    return "\n".join(lines) + "\n\nOurs (paper's Table 4 in brackets), max |Δf| in Hz, nonlinear plant.\n"
+    out = "\n".join(lines) + "\n\nOurs (paper's Table 4 in brackets), max |Δf| in Hz, nonlinear plant.\n"
+    ref = m.get("d_mixed_0ms")
+    link_rows = [(mode, m.get(key)) for mode, key in OCPP_ROWS.items() if m.get(key)]
+    if link_rows:
+        out += ("\nOver a real OCPP 2.1 link (" + OCPP_LINK_LABEL + "; attack 3, robust mixed):\n\n"
+                "| run | max \\|Δf\\| Hz | vs no network, 0 ms | link delay p50 / p99 / max ms | "
+                "reports missing |\n|---|---|---|---|---|\n")
+        for mode, v in link_rows:
+            d = (v.get("ocpp_link") or {}).get("delay_ms") or {}
+            lc = (v.get("ocpp_link") or {}).get("link_counters") or {}
+            mx = v["overall"]["max_abs_dev_hz"]
+            vs = (f"{100 * (mx / ref['overall']['max_abs_dev_hz'] - 1):+.1f} % "
+                  f"({_fmt(ref['overall']['max_abs_dev_hz'])})") if ref else "-"
+            delay = " / ".join("-" if d.get(k) is None else f"{d[k]:.1f}"
+                               for k in ("rtt_p50_ms", "rtt_p99_ms", "rtt_max_ms"))
+            miss = lc.get("missing_reports")
+            total = (lc.get("reports") or 0) + (miss or 0)
+            out += (f"| {mode} | {_fmt(mx)} | {vs} | {delay} | "
+                    f"{'-' if miss is None else f'{miss} of {total}'} |\n")
+    return out
 
 
 #: The ``--quick`` subset (CI): attack 1 and attack 3 with and without the mixed controller.
