@@ -21,3 +21,12 @@ cms_ocpp_bridge:
     ocpp_mode: template          # 'template', 'dataclass' or 'off'
     validate_every: 0            # schema-validate every n-th batch (0 = templates only)
     diag_period_s: 1.0
+    transport: none              # 'none' (modelled here) or 'websocket' (OCPP 2.1 CSMS, evcs_sim stations)
+    stations_per_bus: 1          # websocket: one charging station per cluster
+    security_profile: 2          # websocket: 1 plain ws (loopback only), 2 TLS + Basic auth, 3 mutual TLS
+    pki_dir: ''                  # websocket, profiles 2 and 3: the run's PKI folder (cms_ocpp_bridge.pki)
+    port: 0                      # websocket: TCP port on 127.0.0.1 (0 = any free port)
+    answer_timeout_s: 0.25       # websocket: a round waits this long for the stations' reports, wall s
+    stations_timeout_s: 30.0     # websocket: wait this long for every station to boot, s
+    reject_hold_frames: 50       # websocket: frames a station that answered Rejected gets no share
+    link_stats_file: ''          # websocket: link statistics (JSON) written here at exit
