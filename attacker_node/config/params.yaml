@@ -2,7 +2,7 @@ attacker:
   ros__parameters:
     strategy: static             # 'none', 'static', 'switching', 'dynamic' (frequency feedback,
                                  #   paper attacks 3/4) or 'dynamic_estimator' (beyond the paper)
-    attack_buses: [3, 4, 24, 29]
+    # attack_buses: [...]        # default: the case file's attack_buses
     total_mw: 800.0              # paper attack 1: 800 MW ... (switching: on-level; dynamic*: saturation)
     start_s: 5.0                 # ... at t = 5 s
     stop_s: -1.0                 # < 0: never

@@ -1,6 +1,6 @@
 cms_ocpp_bridge:
   ros__parameters:
-    ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
+    # ev_buses: [...]            # default: the case file's EV buses (offline_synthesis/case/new_england.yaml)
     clusters_per_bus: [4]        # one value for all buses, or one per bus
     # ev_capacity_mw: []           # [] = ev_fleet_mw spread by load (cluster limits)   (rcl cannot read empty lists: leave commented)
     # ev_capacity_mvar: []   (rcl cannot read empty lists: leave commented)

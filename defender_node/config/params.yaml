@@ -3,7 +3,7 @@ defender:
     gain_file: ""                # required
     expected_case_hash: ""       # mismatch => disarmed (zeros, HOLD flag); '' = accept any
     frame_period_s: 0.01
-    ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
+    # ev_buses: [...]            # default: the case file's EV buses (offline_synthesis/case/new_england.yaml)
     threshold_hz: 0.03           # engage when any |freq_dev_hz| exceeds this, Hz
     release_hz: -1.0             # release below this, Hz (< 0: threshold_hz / 2)
     always_engaged: false        # true: engaged from the first frame (paper sections 4.3-4.8)

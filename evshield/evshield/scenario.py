@@ -29,7 +29,7 @@ Schema (every key optional except where marked; defaults shown by
       type: static               # none | static | switching | dynamic | dynamic_estimator
       start_s: 5.0
       magnitude_mw: 800.0        # total, split over the buses
-      buses: [3, 4, 24, 29]
+      buses: [...]               # default: the case file's attack_buses
       stop_s: null               # end of the attack (null = never)
       freq_hz: 0.0               # switching: frequency (0 = the attacker's reconnaissance finds it)
       model: ""                  # dynamic*: the attacker's LinearModel ("" = plant.model)
@@ -83,6 +83,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import yaml
+from offline_synthesis.case_spec import NEW_ENGLAND
 
 
 class ScenarioError(ValueError):
@@ -265,7 +266,8 @@ FIELDS: tuple[Field, ...] = (
           "attack kind (paper section 4.2)"),
     Field("attack.start_s", 5.0, _num(0.0), "attack start, s"),
     Field("attack.magnitude_mw", 800.0, _num(0.0, 6000.0), "total attack load, MW"),
-    Field("attack.buses", [3, 4, 24, 29], _buses, "attacked buses (split equally)"),
+    Field("attack.buses", list(NEW_ENGLAND.attack_buses), _buses,
+          "attacked buses (split equally; default: the case file's)"),
     Field("attack.stop_s", None, _num(0.0, allow_none=True), "attack end, s (null = never)"),
     Field("attack.freq_hz", 0.0, _num(0.0, 50.0),
           "switching: frequency, Hz (0 = found by the attacker's reconnaissance)"),

@@ -19,21 +19,23 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from offline_synthesis.case_spec import NEW_ENGLAND
 
 from . import scenario as scn
 
 #: EV buses and the default per-bus capacity come from the topic contract.
 from evshield_base.contract import EV_BUSES, default_ev_capacity_mw
 
-ATTACK4_BUSES = [3, 4, 18, 39]
-ATTACK4_LOADS_MW = [322.0, 500.0, 158.0, 1104.0]
+ATTACK_BUSES = list(NEW_ENGLAND.attack_buses)
+ATTACK4_BUSES = list(NEW_ENGLAND.attack4_buses)
+ATTACK4_LOADS_MW = [NEW_ENGLAND.loads_mw[b] for b in ATTACK4_BUSES]
 ATTACK4_MW = round(0.19 * sum(ATTACK4_LOADS_MW), 2)        # 395.96 MW, as in the paper
 
 #: Attack sections of the scenarios: attacks 1-4 of the paper.
 ATTACKS = {
-    1: {"type": "static", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
-    2: {"type": "switching", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
-    3: {"type": "dynamic", "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
+    1: {"type": "static", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
+    2: {"type": "switching", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
+    3: {"type": "dynamic", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
     4: {"type": "dynamic", "magnitude_mw": ATTACK4_MW, "buses": ATTACK4_BUSES},
 }
 #: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
@@ -41,7 +43,7 @@ ATTACKER_PARAMS = {3: {"lambda_att": 0.3}, 4: {"lambda_att": 0.5, "weights": ATT
 #: The estimator attack, beyond the paper (attacker_node 'dynamic_estimator'): its own observer
 #: closed with its gain has an eigenvalue at +0.209 1/s, which no feedback defender can move.
 ESTIMATOR_ATTACK = {"attack": {"type": "dynamic_estimator", "magnitude_mw": 800.0,
-                               "buses": [3, 4, 24, 29]},
+                               "buses": ATTACK_BUSES},
                     "nodes": {"attacker": {"lambda_att": 0.2, "n_modes": 3}}}
 #: Rows of the paper's section 4.9 (trips, Fig. 24) keep the engagement threshold; every other
 #: study row runs with the defender always engaged, as the paper's sections 4.3-4.8 and 5 do.

@@ -330,7 +330,7 @@ def base_values(quick: bool, domain_id: int) -> dict:
         "plant": {"type": "andes", "pss": True},
         "controller": {"gain_file": "package://offline_synthesis/gains/mixed_robust",
                        "always_engaged": True},
-        "attack": {"type": "dynamic", "start_s": 5.0, "magnitude_mw": 800.0, "buses": [3, 4, 24, 29]},
+        "attack": {"type": "dynamic", "start_s": 5.0, "magnitude_mw": 800.0, "buses": list(ct.ATTACK_BUSES)},
         "nodes": {"attacker": {"lambda_att": 0.3},
                   # a lost answer costs deadline_s of wall time; resend once (the CMS answers a
                   # frame sent again without its command with its held set-points)
@@ -343,7 +343,7 @@ def base_values(quick: bool, domain_id: int) -> dict:
         values["duration_s"] = 30.0
         values["plant"] = {"type": "linear"}
         values["attack"] = {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0,
-                            "buses": [3, 4, 24, 29]}
+                            "buses": list(ct.ATTACK_BUSES)}
         values["nodes"] = {"grid_sim": {"deadline_s": 0.2}, "recorder": {"flush_period_s": FLUSH_PERIOD_S}}
     return values
 

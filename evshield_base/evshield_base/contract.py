@@ -110,7 +110,7 @@ import enum
 from typing import Any, Iterable, Sequence
 
 import numpy as np
-from offline_synthesis.grid import LOAD_MW
+from offline_synthesis.case_spec import NEW_ENGLAND
 
 # --------------------------------------------------------------------------
 # nodes
@@ -139,14 +139,15 @@ F_MAX_HZ = 65.0
 FRAME_PERIOD_S = 0.01
 """Default PMU frame period (s): 100 frames/s."""
 
-EV_BUSES: tuple[int, ...] = (3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39)
-"""The 19 load buses of the New England 39-bus case, each with an aggregate EV load."""
+EV_BUSES: tuple[int, ...] = NEW_ENGLAND.ev_buses
+"""The EV buses of the default case (``offline_synthesis/case/new_england.yaml``: its 19 load
+buses), each with an aggregate EV load, in channel order."""
 
-ATTACK_BUSES: tuple[int, ...] = (3, 4, 24, 29)
-"""Buses of the paper's attacks 1-3 (section 4)."""
+ATTACK_BUSES: tuple[int, ...] = NEW_ENGLAND.attack_buses
+"""Buses of the paper's attacks 1-3 (section 4), from the case file."""
 
-NE39_LOAD_MW: dict[int, float] = LOAD_MW
-"""Active load per bus (MW) of the project's case (``offline_synthesis.grid.LOAD_MW``)."""
+NE39_LOAD_MW: dict[int, float] = dict(NEW_ENGLAND.loads_mw)
+"""Active load per bus (MW) of the project's case (the case file's ``loads_mw``)."""
 
 
 def bus_loads_mw(buses: Sequence[int] = EV_BUSES) -> np.ndarray:
@@ -156,8 +157,8 @@ def bus_loads_mw(buses: Sequence[int] = EV_BUSES) -> np.ndarray:
     except KeyError as exc:
         raise ContractError(f"bus {exc.args[0]} is not a load bus of the 39-bus case") from None
 
-EV_FLEET_MW = 2064.0
-"""Average connected public EV load at 50 % penetration (paper section 4, 2,064 MW)."""
+EV_FLEET_MW = NEW_ENGLAND.fleet_mw
+"""Average connected public EV load at 50 % penetration (paper section 4, 2,064 MW; the case file)."""
 
 STAT_DATA_ERROR_MASK = 0xC000
 STAT_PMU_ERROR_NO_INFO = 0x4000

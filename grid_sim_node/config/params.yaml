@@ -11,8 +11,8 @@ grid_sim:
     realtime: false              # pace to the wall clock instead of lock-step
     expect_ev: true              # lock-step waits for /evshield/ev_applied
     expect_attack: true          # lock-step waits for /evshield/attack
-    ev_buses: [3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39]
-    attack_buses: [3, 4, 24, 29]
+    # ev_buses: [...]            # default: the case file's EV buses (offline_synthesis/case/new_england.yaml)
+    # attack_buses: [...]        # default: the case file's attack_buses
     effect_quantum_s: 0.001      # effect times rounded up to this sub-step, s (divides frame_period_s)
     input_timing: average        # inside a frame: 'average' (one step per frame, inputs time-averaged;
                                  #   error < 1e-4 of the peak) or 'exact' (split at each effect time)

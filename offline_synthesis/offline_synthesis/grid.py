@@ -19,24 +19,19 @@ import contextlib
 import hashlib
 import io
 import logging
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from .case_spec import NEW_ENGLAND
 from .errors import CaseError, DimensionError
 from .linear import LinearModel
 
-#: Buses that carry a load in the New England case (MATPOWER case39 numbering).
-LOAD_BUSES = (3, 4, 7, 8, 12, 15, 16, 18, 20, 21, 23, 24, 25, 26, 27, 28, 29, 31, 39)
-#: Active load per bus, MW: MATPOWER ``case39`` as set in ``case/ieee39_evshield.xlsx``
-#: (6,150.13 MW; see ``case/README.md``).
-LOAD_MW: dict[int, float] = {
-    3: 322.0, 4: 500.0, 7: 233.8, 8: 522.0, 12: 8.53, 15: 320.0, 16: 329.0, 18: 158.0,
-    20: 680.0, 21: 274.0, 23: 247.5, 24: 308.6, 25: 224.0, 26: 139.0, 27: 281.0,
-    28: 206.0, 29: 283.5, 31: 9.2, 39: 1104.0}
-#: Default attacked buses (paper, attacks 1-3).
-ATTACK_BUSES = (3, 4, 24, 29)
+#: Buses that carry a load in the New England case, its active loads (MW) and the default
+#: attacked buses (paper, attacks 1-3): from the case file ``case/new_england.yaml``.
+LOAD_BUSES = NEW_ENGLAND.load_buses
+LOAD_MW: dict[int, float] = dict(NEW_ENGLAND.loads_mw)
+ATTACK_BUSES = NEW_ENGLAND.attack_buses
 #: System base, MVA.
 S_BASE_MVA = 100.0
 #: Nominal frequency, Hz.
@@ -50,7 +45,7 @@ LOW_VOLTAGE_PU = 0.8
 #: Load-model re-solves allowed per step before its modes are accepted.
 LOAD_MODE_PASSES = 4
 
-DEFAULT_CASE = resources.files("offline_synthesis") / "case" / "ieee39_evshield.xlsx"
+DEFAULT_CASE = NEW_ENGLAND.andes_case
 
 
 def _quiet():
