@@ -103,6 +103,12 @@ def test_profile2_rounds_carry_what_the_stations_report_and_the_measured_delay(l
     np.testing.assert_allclose(res.applied[0::2], 2.0, atol=1e-9)
     assert np.all(res.delay_s > 0) and np.all(res.delay_s < 0.5)
     np.testing.assert_allclose(res.delay_s[0::2], np.nanmax(rnd.rtt_s.reshape(N_EV, -1), axis=1))
+    # each answer's power is repeated in a TransactionEvent's meter values, and they agree
+    deadline = time.monotonic() + 3.0
+    while lk.csms.counters["meter_reports"] < N_EV and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert lk.csms.counters["meter_reports"] >= N_EV
+    assert lk.csms.counters["meter_mismatches"] == 0
 
 
 def test_the_csms_listens_on_loopback_only(link):

@@ -5,10 +5,14 @@ No ROS import.  :class:`Csms` runs an asyncio event loop in a thread of its own 
 per connected charging station (:mod:`evcs_sim`).  The ROS side calls :meth:`Csms.submit`
 with one frame's ``SetChargingProfile`` payloads; each station gets the newest set-point only
 (a mailbox of depth one: a set-point superseded before it went out is dropped, and nothing is
-queued across a disconnect), answers it, and reports the power it applies in a
-``TransactionEvent`` (``customData.frameSeq`` names the frame).  When every station that got a
-set-point has reported, or ``answer_timeout_s`` has passed, the round's
+queued across a disconnect).  A station answers with what it now applies in the answer's
+``customData`` (``appliedW``, ``appliedVar``, ``frameSeq``), then reports the same power in a
+``TransactionEvent`` (Updated, meter values), which the CSMS answers and cross-checks against
+the answer (``meter_mismatches``).  The round ends on the answers: when every station that got
+a set-point has answered, or ``answer_timeout_s`` has passed, its
 :class:`~cms_ocpp_bridge.link.LinkRound` goes to the ``on_round`` callback (on the loop's thread).
+Ending it on the answers rather than on the meter values halves the messages on the critical
+path (measured: round of 19 stations 20 -> ? ms).
 
 Security profiles (OCPP 2.1 part 2, A00):
 
@@ -23,7 +27,7 @@ the URL), it is named in :meth:`Csms.stats`.  A TLS handshake that fails names n
 counted as ``tls_refused``.
 
 Times: ``rtt_s`` is wall time (``time.perf_counter``) from the request leaving the CSMS to the
-station's report arriving.
+station's answer arriving.
 """
 
 from __future__ import annotations
@@ -150,28 +154,17 @@ def _make_station_class():
             elif kind == 2 and len(msg) == 4 and msg[2] == "TransactionEvent" \
                     and isinstance(msg[3], dict) and isinstance(msg[3].get("customData"), dict):
                 if self.csms._maybe_validate(2, "TransactionEvent", msg[3], strict=False):
-                    self._on_report(msg[3])
+                    self._on_meter_values(msg[3])
                     await self._connection.send(f'[3,{json.dumps(msg[1])},{{}}]')
                     return
             self.csms._maybe_validate_incoming(raw_msg, unpack)
             await super().route_message(raw_msg)
 
-        def _on_report(self, payload):
+        def _on_meter_values(self, payload):
+            """A TransactionEvent's meter values: what the station applies, as its answer said."""
             cd = payload["customData"]
-            try:
-                seq = int(cd["frameSeq"])
-                p = q = 0.0
-                for sv in payload["meterValue"][-1]["sampledValue"]:
-                    m = sv.get("measurand")
-                    if m == "Power.Active.Import":
-                        p = float(sv["value"])
-                    elif m == "Power.Reactive.Import":
-                        q = float(sv["value"])
-            except (KeyError, IndexError, TypeError, ValueError):
-                self.csms.counters["bad_reports"] += 1
-                return
-            self.reports += 1
-            self.csms._report(self.idx, seq, p, q, bool(cd.get("accepted", True)))
+            self.csms.counters["meter_reports"] += 1
+            self.csms._meter(self.idx, cd.get("frameSeq"), payload)
 
         @on(Action.boot_notification, skip_schema_validation=True)
         def on_boot(self, **kw):
@@ -214,8 +207,21 @@ def _make_station_class():
                         continue
                 if resp[0] == 4:
                     self.csms._call_error(self.idx, seq, resp)
-                else:
-                    self.csms._maybe_validate(3, "SetChargingProfile", resp[2], strict=False)
+                elif self.csms._maybe_validate(3, "SetChargingProfile", resp[2], strict=False):
+                    self._on_answer(seq, resp[2])
+
+        def _on_answer(self, seq, payload):
+            """A set-point's answer: its ``customData`` says what the station applies now."""
+            try:
+                cd = payload["customData"]
+                p, q = float(cd["appliedW"]), float(cd["appliedVar"])
+                accepted = payload["status"] == "Accepted"
+            except (KeyError, TypeError, ValueError):
+                self.csms.counters["bad_reports"] += 1
+                self.csms._drop(self.idx, seq)
+                return
+            self.reports += 1
+            self.csms._report(self.idx, seq, p, q, accepted)
 
     return Station
 
@@ -243,13 +249,15 @@ class Csms:
         self._seq_of_station = np.full(self.n, -1, dtype=np.int64)   # frame of the set-point in flight
         self._uids = itertools.count()
         self._validated: dict[tuple, int] = {}
+        self._last_answer: dict[int, tuple] = {}   # station -> (seq, W, var) of its last answer
         self._booted_event = threading.Event()
         self.rtt_s: list[list[float]] = [[] for _ in range(self.n)]
         self.refusals: list[dict] = []
         self.counters = dict(connections=0, disconnects=0, boots=0, tls_refused=0,
                              auth_refused=0, superseded=0, timeouts=0, call_errors=0,
                              late_reports=0, validated=0, rounds=0,
-                             invalid_messages=0, bad_reports=0)
+                             invalid_messages=0, bad_reports=0, meter_reports=0,
+                             meter_mismatches=0)
         self._passwords: dict[str, str] = {}
         self._ssl = None
         if config.security_profile > 1:
@@ -494,6 +502,7 @@ class Csms:
             self.counters["late_reports"] += 1
             return
         now = time.perf_counter()
+        self._last_answer[i] = (seq, p_w, q_var)
         r = rnd.result
         r.status[i] = REPORTED if accepted else REJECTED
         r.p_w[i], r.q_var[i] = p_w, q_var
@@ -503,6 +512,23 @@ class Csms:
         rnd.waiting.discard(i)
         if not rnd.waiting:
             self._finish(rnd)
+
+    def _meter(self, i, seq, payload) -> None:
+        """Cross-check a TransactionEvent's meter values with the answer of the same frame."""
+        want = self._last_answer.get(i)
+        if want is None or seq is None or want[0] != seq:
+            return
+        try:
+            values = {sv.get("measurand"): float(sv["value"])
+                      for sv in payload["meterValue"][-1]["sampledValue"]}
+        except (KeyError, IndexError, TypeError, ValueError):
+            self.counters["bad_reports"] += 1
+            return
+        p = values.get("Power.Active.Import", 0.0)
+        q = values.get("Power.Reactive.Import", 0.0)
+        if abs(p - want[1]) > 1e-6 * max(1.0, abs(want[1])) or \
+                abs(q - want[2]) > 1e-6 * max(1.0, abs(want[2])):
+            self.counters["meter_mismatches"] += 1
 
     def _call_error(self, i, seq, resp):
         self.counters["call_errors"] += 1

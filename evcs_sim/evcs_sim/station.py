@@ -519,9 +519,6 @@ def _now_iso() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-_ACCEPTED = {"status": "Accepted"}
-
-
 class StationChargePoint(ChargePoint):
     """The OCPP side of one station on one connection (a new instance per connection).
 
@@ -591,8 +588,9 @@ class StationChargePoint(ChargePoint):
             except (KeyError, IndexError, TypeError, ValueError, AttributeError):
                 p = None
             reason = self._answer(p, q, frame_seq)
-            answer = _ACCEPTED if reason is None else {"status": "Rejected",
-                                                       "statusInfo": {"reasonCode": reason}}
+            answer = {"status": "Accepted"} if reason is None else {
+                "status": "Rejected", "statusInfo": {"reasonCode": reason}}
+            answer["customData"] = self._applied_data(frame_seq, reason is None)
             await self._connection.send(msg.create_call_result(answer).to_json())
             self._report(frame_seq, reason is None)
             return None
@@ -637,10 +635,27 @@ class StationChargePoint(ChargePoint):
         except (KeyError, IndexError, TypeError, ValueError, AttributeError):
             p = None
         reason = self._answer(p, q, frame_seq)
+        data = self._applied_data(frame_seq, reason is None)
+        custom = {"vendor_id": data["vendorId"], "frame_seq": data.get("frameSeq"),
+                  "accepted": data["accepted"], "applied_w": data["appliedW"],
+                  "applied_var": data["appliedVar"]}
+        if frame_seq is None:
+            del custom["frame_seq"]
         if reason is None:
-            return call_result.SetChargingProfile(status="Accepted")
-        return call_result.SetChargingProfile(status="Rejected",
+            return call_result.SetChargingProfile(status="Accepted", custom_data=custom)
+        return call_result.SetChargingProfile(status="Rejected", custom_data=custom,
                                               status_info={"reason_code": reason})
+
+    def _applied_data(self, frame_seq, accepted: bool) -> dict:
+        """The answer's ``customData``: what the station applies now (W / var, total), so the
+        CSMS has the frame's report with the answer; the TransactionEvent meter values that
+        follow say the same."""
+        p, q = self.station.logic.applied(time.monotonic_ns())
+        data = {"vendorId": VENDOR_ID, "frameSeq": frame_seq, "accepted": accepted,
+                "appliedW": p, "appliedVar": q}
+        if frame_seq is None:
+            del data["frameSeq"]
+        return data
 
     @after("SetChargingProfile")
     def after_set_charging_profile(self, **kwargs):
