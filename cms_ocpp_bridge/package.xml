@@ -14,6 +14,7 @@
   <exec_depend>python3-ocpp-pip</exec_depend>
   <exec_depend>python3-websockets-pip</exec_depend>
   <exec_depend>python3-cryptography</exec_depend>
+  <exec_depend>python3-uvloop</exec_depend>
 
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -287,7 +287,7 @@ class Csms:
         error: list[BaseException] = []
 
         def run():
-            self.loop = asyncio.new_event_loop()
+            self.loop = new_event_loop()
             asyncio.set_event_loop(self.loop)
             try:
                 self.loop.run_until_complete(self._listen())
@@ -606,6 +606,17 @@ class Csms:
         return dict(security_profile=self.config.security_profile, port=self.port,
                     stations=per, summary=summary, counters=dict(self.counters),
                     refusals=list(self.refusals))
+
+
+def new_event_loop() -> asyncio.AbstractEventLoop:
+    """uvloop's event loop (libuv; the link's per-message cost is mostly the loop's) — the
+    standard one with EVSHIELD_UVLOOP=0."""
+    import os
+
+    if os.environ.get("EVSHIELD_UVLOOP", "1") != "0":
+        import uvloop
+        return uvloop.new_event_loop()
+    return asyncio.new_event_loop()
 
 
 def _peer_cn(connection) -> str | None:

@@ -13,6 +13,7 @@ import signal
 import sys
 from pathlib import Path
 
+from cms_ocpp_bridge.csms import new_event_loop
 from evcs_sim.station import EvcsConfigError, Simulator, load_config
 
 PROG = "evcs_sim"
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     except EvcsConfigError as exc:
         return _fail(str(exc).replace("\n", " "))
     try:
-        asyncio.run(_run(sim))
+        asyncio.run(_run(sim), loop_factory=new_event_loop)
     except KeyboardInterrupt:           # a second Ctrl-C while stopping
         sim.write_report()
     return 0
