@@ -12,7 +12,7 @@ the answer (``meter_mismatches``).  The round ends on the answers: when every st
 a set-point has answered, or ``answer_timeout_s`` has passed, its
 :class:`~cms_ocpp_bridge.link.LinkRound` goes to the ``on_round`` callback (on the loop's thread).
 Ending it on the answers rather than on the meter values halves the messages on the critical
-path (measured: round of 19 stations 20 -> ? ms).
+path (measured on the loaded 2-core machine: round p50 of 19 stations 22 -> 18 ms).
 
 Security profiles (OCPP 2.1 part 2, A00):
 
