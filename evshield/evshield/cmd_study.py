@@ -34,12 +34,36 @@ def add_parser(sub) -> None:
                         "instead of running them")
     p.add_argument("--domain-id", type=int, default=44,
                    help="faults: ROS_DOMAIN_ID of the runs (default %(default)s)")
+    p.add_argument("--jobs", default=None, metavar="N",
+                   help="cases, delays, all: run N rows at a time, each in its own ROS domain "
+                        "(--domain-base + 0..N-1) and run folder, with one progress line over "
+                        "all rows (default 1; with --dask: the cluster's threads)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="cases, delays, all: send the rows to this Dask distributed scheduler "
+                        "(e.g. tcp://127.0.0.1:8786); each worker runs its rows' graphs locally "
+                        "with localhost-only discovery and sends the run folder back")
+    p.add_argument("--domain-base", type=int, default=None, metavar="D",
+                   help="cases, delays, all: first ROS domain of the rows (default: the base "
+                        "scenario's ros.domain_id)")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    from . import studies as st
+    import signal
 
+    from . import studies as st
+    from .study_jobs import Fanout, FanoutError, parse_jobs
+
+    jobs = parse_jobs(args.jobs)
+    if args.which == "faults" and (jobs is not None or args.dask or args.domain_base is not None):
+        raise FanoutError("--jobs, --dask and --domain-base are for cases, delays and all; the "
+                          "fault matrix runs its rows one at a time (--domain-id)")
+    fanout = Fanout(jobs, args.dask, args.domain_base)
+    fanout.check()
+
+    def terminate(signum, frame):
+        raise KeyboardInterrupt   # SIGTERM: stop the running rows' nodes, like Ctrl-C
+    signal.signal(signal.SIGTERM, terminate)
     today = dt.date.today().isoformat()
     default = f"reports/{today}" if args.which == "all" else f"reports/{today}-{args.which}"
     out_dir = Path(args.out or default).resolve()
@@ -59,7 +83,8 @@ def main(args) -> int:
     if args.which == "all":
         from .study_all import run_all
 
-        report, ok = run_all(out_dir, base, args.quick, not args.quiet, args.switching_hz, args.only)
+        report, ok = run_all(out_dir, base, args.quick, not args.quiet, args.switching_hz, args.only,
+                             fanout=fanout)
         (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
         print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
         return 0 if ok else 1
@@ -77,10 +102,10 @@ def main(args) -> int:
     hz = args.switching_hz
     if needs_switching and hz is None:
         print("[study] reconnaissance: the attacker's chirp through the graph", file=sys.stderr)
-        hz = st.reconnaissance(base, out_dir, progress=not args.quiet)
+        hz = st.reconnaissance(fanout.serial_base(base), out_dir, progress=not args.quiet)
         print(f"[study] reconnaissance: switching at {hz:.3f} Hz", file=sys.stderr)
     results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=not args.quiet,
-                           duration_s=15.0 if args.quick else None)
+                           duration_s=15.0 if args.quick else None, fanout=fanout)
     if args.which == "cases":
         title = "EV-Shield case studies"
         report = st.report_markdown(results, hz or 0.0, title + (" (quick subset)" if args.quick else ""),

@@ -31,6 +31,7 @@ import datetime as _dt
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -439,8 +440,10 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     except KeyboardInterrupt:
         error = "interrupted"
     finally:
-        # a second Ctrl-C must not interrupt the shutdown and orphan the nodes
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # a second Ctrl-C must not interrupt the shutdown and orphan the nodes (signals can
+        # be set in the main thread only: a Dask worker runs rows in its own threads)
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
         prog.done()
         if t_start is not None and wall == 0.0:
             wall = time.monotonic() - t_start
@@ -453,7 +456,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         exits = group.shutdown(SHUTDOWN_ORDER)
         graph.close()
         janitor.clean()
-        signal.signal(signal.SIGINT, previous)
+        if in_main:
+            signal.signal(signal.SIGINT, previous)
     pids = {n.name: n.pid for n in group}
     outcome = RunOutcome(run_dir, bag_dir, not error, error, wall, graph.sim_ns / 1e9, ready_s,
                          graph.state, dict(graph.counters), exits, pids)

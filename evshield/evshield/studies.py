@@ -325,69 +325,214 @@ def run_stamp(sc: scn.Scenario) -> str:
 
 
 def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
-              progress: bool = True, duration_s: float | None = None) -> list[CaseResult]:
+              progress: bool = True, duration_s: float | None = None,
+              fanout: "Fanout | None" = None) -> list[CaseResult]:
     """Run every case (baselines first) and write its metrics JSON and PNG.
 
     A row that fails is reported with its error; the others go on.  A row
     whose run folder already holds a finished run of the same :func:`run_stamp`
     is not run again (resume after an interruption), and a row with the same
     stamp as an earlier row shares that row's run.
+
+    ``fanout`` (:class:`evshield.study_jobs.Fanout`, default: one row at a time in
+    this process, in the base scenario's ROS domain) runs the rows as parallel
+    jobs, in a local process pool or on a Dask cluster, each in a ROS domain of
+    its own.  The cache check and the bookkeeping stay here, on the client: a
+    row is dispatched when its baseline has finished (its series goes with the
+    job) and no earlier row with the same stamp is still running.  The rows'
+    results do not depend on how they ran.  Ctrl-C (or SIGTERM, turned into
+    ``KeyboardInterrupt`` by the command) stops every running row's nodes and
+    raises ``KeyboardInterrupt``; finished rows stay cached.
     """
     import time
 
     from . import metrics as mt
-    from .cmd_run import write_results
-    from .session import run_once
+    from .study_jobs import Fanout, RowJob, StudyProgress, new_study_id, unpack
 
+    fanout = fanout or Fanout()
+    backend = fanout.backend()
+    parallel = not backend.inline
     by_key = {c.key: c for c in cases}
     order = sorted(cases, key=lambda c: c.baseline is not None)
     bags: dict[str, Path] = {}              # row key -> its bag
     load = functools.lru_cache(maxsize=None)(mt.load_series)  # a baseline's bag, read once
     results: dict[str, CaseResult] = {}
-    first_of: dict[str, str] = {}           # stamp -> key of the row that ran it
+    owner: dict[str, str] = {}              # stamp -> key of the row that runs / ran it
+    stamps: dict[str, str] = {}
+    scenarios: dict[str, dict] = {}
+    pending = list(order)                   # rows not yet done or dispatched, in order
+    running: dict = {}                      # future -> (case, domain)
+    visited = 0
+    study_id = new_study_id()
+    bar = StudyProgress(len(order)) if parallel else None
+    say = bar.note if bar else (lambda text: print(text, file=sys.stderr, flush=True))
     t0 = time.monotonic()
-    for i, case in enumerate(order, 1):
-        values = _merge(base, case.values, {"name": case.key, "compare_no_mitigation": False})
-        if duration_s is not None:
-            values["duration_s"] = duration_s
-        if values["attack"]["type"] == "switching":
-            values["attack"]["freq_hz"] = switching_hz
-        run_dir = out_dir / case.key
+    try:
+        domains = fanout.domains(backend.slots, int(_merge(base).get("ros", {}).get("domain_id", scn.default("ros.domain_id"))))
+    except Exception:
+        backend.close()
+        raise
+    free = list(domains)
+    if parallel:
+        say(f"[study] {len(order)} rows on {backend.name}, ROS domains "
+            f"{domains[0]}..{domains[-1]}")
+
+    def finish(case: Case, res: CaseResult, ran: bool) -> None:
+        results[case.key] = res
+        if res.metrics is not None:
+            bags.setdefault(case.key, res.run_dir / "bag")
+        else:
+            say(f"[study] {case.key}: failed: {res.error}")
+        if bar:
+            bar.finished(ran)
+
+    def visit(case: Case) -> str:
+        """Settle a row on the client if possible: 'done', 'wait', or 'run'."""
+        if case.key not in stamps:
+            values = _merge(base, case.values, {"name": case.key, "compare_no_mitigation": False})
+            if duration_s is not None:
+                values["duration_s"] = duration_s
+            if values["attack"]["type"] == "switching":
+                values["attack"]["freq_hz"] = switching_hz
+            scenarios[case.key] = values
+            try:
+                stamps[case.key] = run_stamp(scn.from_dict(values, base_dir=out_dir))
+            except (ValueError, RuntimeError, OSError) as exc:
+                stamps[case.key] = f"unstamped:{case.key}"
+                _progress_line(case)
+                finish(case, CaseResult(case, out_dir / case.key, None,
+                                        str(exc).splitlines()[0]), False)
+                return "done"
+        stamp, run_dir = stamps[case.key], out_dir / case.key
+        if owner.setdefault(stamp, case.key) != case.key:
+            other = owner[stamp]
+            if other not in results:
+                return "wait"               # the same run is under way
+            if results[other].metrics is not None:
+                same = results[other]
+                _progress_line(case)
+                bags[case.key] = bags[other]
+                say(f"[study] {case.key}: same run as {other}")
+                finish(case, CaseResult(case, same.run_dir, same.metrics, same.error), False)
+                return "done"
+            owner[stamp] = case.key         # it failed there: this row runs it again
+        done = run_dir / "metrics.json"
+        if done.exists() and (run_dir / "scenario.json").exists() and \
+                (run_dir / "scenario.json").read_text() == stamp:
+            _progress_line(case)
+            metrics = json.loads(done.read_text())
+            say(f"[study] {case.key}: cached")
+            finish(case, CaseResult(case, run_dir, metrics), False)
+            return "done"
+        if case.baseline in by_key and case.baseline not in results:
+            return "wait"                   # its baseline has not finished yet
+        return "run"
+
+    def _progress_line(case: Case) -> None:
+        nonlocal visited
+        visited += 1
+        if parallel:
+            return
         elapsed = time.monotonic() - t0
-        print(f"[study] {i}/{len(order)} {case.key}: {case.label} "
+        print(f"[study] {visited}/{len(order)} {case.key}: {case.label} "
               f"({elapsed / 60:.1f} min so far)", file=sys.stderr, flush=True)
+
+    def dispatch(case: Case) -> None:
+        run_dir = out_dir / case.key
+        bser = None
         try:
-            sc = scn.from_dict(values, base_dir=out_dir)
-            stamp = run_stamp(sc)
-            if stamp in first_of:
-                same = results[first_of[stamp]]
-                results[case.key] = CaseResult(case, same.run_dir, same.metrics, same.error)
-                bags[case.key] = bags[first_of[stamp]]
-                print(f"[study] {case.key}: same run as {first_of[stamp]}", file=sys.stderr)
-                continue
-            done = run_dir / "metrics.json"
-            if done.exists() and (run_dir / "scenario.json").exists() and \
-                    (run_dir / "scenario.json").read_text() == stamp:
-                metrics = json.loads(done.read_text())
-                print(f"[study] {case.key}: cached", file=sys.stderr)
-            else:
-                if run_dir.exists():        # a stale or failed attempt: start the row afresh
-                    shutil.rmtree(run_dir)
-                run_dir.mkdir(parents=True)
-                out = run_once(sc, run_dir, label=case.key, progress=progress)
-                if not out.ok:
-                    raise RuntimeError(out.error)
-                bser = load(bags[case.baseline]) if case.baseline in bags else None
-                write_results(sc, run_dir, out, baseline_series=bser)
-                metrics = json.loads(done.read_text())
-                (run_dir / "scenario.json").write_text(stamp)
-            first_of[stamp] = case.key
-            bags[case.key] = run_dir / "bag"
-            results[case.key] = CaseResult(case, run_dir, metrics)
+            bser = load(bags[case.baseline]) if case.baseline in bags else None
         except (ValueError, RuntimeError, OSError) as exc:
-            results[case.key] = CaseResult(case, run_dir, None, str(exc).splitlines()[0])
-            print(f"[study] {case.key}: failed: {results[case.key].error}", file=sys.stderr)
+            _progress_line(case)
+            finish(case, CaseResult(case, run_dir, None, str(exc).splitlines()[0]), False)
+            return
+        domain = free.pop(0)
+        _progress_line(case)
+        if parallel:
+            say(f"[study] {case.key}: {case.label} (ROS domain {domain})")
+            bar.started()
+        job = RowJob(case.key, scenarios[case.key], str(out_dir), str(run_dir), bser,
+                     progress=progress and not parallel, ship=backend.ship, study_id=study_id)
+        running[backend.submit(job, domain)] = (case, domain)
+
+    def collect(fut) -> bool:
+        """Book a finished job; False if it was interrupted."""
+        case, domain = running.pop(fut)
+        free.append(domain)
+        free.sort()
+        run_dir = out_dir / case.key
+        try:
+            res = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a lost worker fails its row, not the study
+            text = (str(exc).splitlines() or [type(exc).__name__])[0]
+            finish(case, CaseResult(case, run_dir, None, f"job lost: {text}"), True)
+            return True
+        if res.interrupted:
+            finish(case, CaseResult(case, run_dir, None, "interrupted"), True)
+            return False
+        try:
+            unpack(res, run_dir)
+        except (ValueError, RuntimeError, OSError) as exc:
+            res.metrics, res.error = None, str(exc).splitlines()[0]
+        if res.metrics is not None:
+            (run_dir / "scenario.json").write_text(stamps[case.key])
+            if parallel:
+                say(f"[study] {case.key}: done in {res.wall_s:.0f} s")
+        finish(case, CaseResult(case, run_dir, res.metrics, res.error), True)
+        return True
+
+    try:
+        while pending or running:
+            for case in list(pending):
+                if len(running) >= backend.slots:
+                    break
+                state = visit(case)
+                if state == "wait":
+                    continue
+                pending.remove(case)
+                if state == "run":
+                    dispatch(case)
+            finished = [f for f in running if f.done()]
+            if not finished and running:
+                time.sleep(0.2)
+                if bar:
+                    bar.draw()
+                continue
+            if not finished and pending:    # nothing runs and every row waits: a cycle
+                case = pending.pop(0)
+                _progress_line(case)
+                finish(case, CaseResult(case, out_dir / case.key, None,
+                                        f"waits for {case.baseline}, which cannot run first"),
+                       False)
+            for fut in finished:
+                if not collect(fut):
+                    raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        _stop(backend, running, study_id, say)
+        raise
+    finally:
+        if bar:
+            bar.close()
+        backend.close()
     return [results[c.key] for c in cases if c.key in by_key]
+
+
+def _stop(backend, running: dict, study_id: str, say) -> None:
+    """Ctrl-C: stop every running row (its launcher stops its nodes), wait for them."""
+    import signal
+    import time
+
+    if not running:
+        return
+    say(f"[study] interrupted: stopping {len(running)} running rows")
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not orphan them
+    try:
+        backend.stop(study_id)
+        deadline = time.monotonic() + 60.0
+        while any(not f.done() for f in running) and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 #: Why the figures differ from the paper (facts of this grid and these controllers).

@@ -562,8 +562,11 @@ def report_all(results: list[CaseResult], base: dict, out_dir: Path, switching_h
 # ------------------------------------------------------------------------ runner
 
 def run_all(out_dir: Path, base: dict, quick: bool, progress: bool, switching_hz: float | None,
-            only: list[str] | None = None) -> tuple[str, bool]:
-    """Run ``evshield study all`` into ``out_dir``; returns (report text, every row ok)."""
+            only: list[str] | None = None, fanout=None) -> tuple[str, bool]:
+    """Run ``evshield study all`` into ``out_dir``; returns (report text, every row ok).
+
+    ``fanout`` (:class:`evshield.study_jobs.Fanout`): how the graph rows run (default: one
+    at a time in this process)."""
     t0 = time.monotonic()
     cases = all_case_list()
     keys = set(QUICK_ALL) if quick else set(only or [c.key for c in cases] + ["threshold_a3"])
@@ -585,11 +588,12 @@ def run_all(out_dir: Path, base: dict, quick: bool, progress: bool, switching_hz
             hz = _model_switching_hz()
         else:
             print("[study] reconnaissance: the attacker's chirp through the graph", file=sys.stderr)
-            hz = st.reconnaissance(base, out_dir, progress=progress)
+            hz = st.reconnaissance(fanout.serial_base(base) if fanout else base, out_dir,
+                                   progress=progress)
         print(f"[study] switching at {hz:.3f} Hz", file=sys.stderr)
     profile = fleet_profile(seed)
     results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=progress,
-                           duration_s=QUICK_DURATION_S if quick else None)
+                           duration_s=QUICK_DURATION_S if quick else None, fanout=fanout)
     report = report_all(results, base, out_dir, hz or 0.0, threshold, profile,
                         time.monotonic() - t0, quick)
     return report, all(r.metrics is not None for r in results)
