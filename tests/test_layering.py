@@ -30,7 +30,7 @@ THIRD_PARTY = {
     "websockets": "python3-websockets-pip", "hypothesis": "python3-hypothesis",
     "openpyxl": "python3-openpyxl", "zstandard": "python3-zstandard", "PIL": "python3-pil",
     "psutil": "python3-psutil", "kvxopt": "python3-kvxopt-pip",
-    "cryptography": "python3-cryptography",
+    "cryptography": "python3-cryptography", "distributed": "python3-distributed-pip",
 }
 #: Test helper modules (imported by name from a test folder's sys.path).
 TEST_HELPERS = {p.stem for d in ("test", "tests") for p in REPO.glob(f"*/{d}/*.py")}
