@@ -3,7 +3,8 @@
 Short rows of the case study (5 s, attack at 1 s) on the linear plant, lock-step, so every
 run is deterministic and the report's numbers must match exactly whichever way the rows ran:
 one at a time in the command's process (the reference), two at a time in a local process
-pool, and as tasks on a ``distributed.LocalCluster`` bound to 127.0.0.1.
+pool, and as tasks on a ``distributed.LocalCluster`` bound to 127.0.0.1.  The client's
+bookkeeping (baselines first, shared runs, the cache) is also checked alone, with a fake job.
 """
 
 import json
@@ -154,3 +155,55 @@ def test_dask_not_installed_is_a_fanout_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)     # import distributed fails
     with pytest.raises(FanoutError, match="--dask needs the dask and distributed packages"):
         Fanout(dask="tcp://127.0.0.1:8786").check()
+
+
+def test_the_client_books_baselines_shared_runs_and_the_cache(tmp_path, monkeypatch):
+    """The scheduler alone (no graph): a fake job stands in for the run."""
+    from evshield import metrics as mt
+    from evshield import studies as st
+    from evshield import study_jobs as sj
+
+    calls = []
+
+    class Later:                                 # a job that ends when the client polls twice
+        def __init__(self, value):
+            self.value, self.polls = value, 0
+
+        def done(self):
+            self.polls += 1
+            return self.polls > 2
+
+        def result(self):
+            return self.value
+
+    class TwoSlots(sj.Backend):
+        slots, inline, name = 2, False, "fake"
+
+        def submit(self, job, domain_id):
+            calls.append((job.key, domain_id, job.baseline))
+            run_dir = Path(job.run_dir)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            m = {"overall": {"max_abs_dev_hz": 0.1, "mean_abs_dev_hz": 0.05}, "run_dir": job.run_dir}
+            (run_dir / "metrics.json").write_text(json.dumps(m))
+            return Later(sj.RowResult(job.key, m, domain_id=domain_id))
+
+    monkeypatch.setattr(sj.Fanout, "backend", lambda self: TwoSlots())
+    monkeypatch.setattr(mt, "load_series", lambda bag: f"series of {Path(bag).parent.name}")
+    base = yaml.safe_load(study_base(tmp_path).read_text())
+    a1, a3 = st._merge(st._attack(1), st._ctl(None)), st._merge(st._attack(3), st._ctl(None))
+    cases = [st.Case("mit", "X", "mitigated", st._merge(st._attack(1), st._ctl("mixed")), "a1"),
+             st.Case("a1", "X", "attack 1", a1), st.Case("a3", "X", "attack 3", a3),
+             st.Case("a1_again", "X", "attack 1 again", a1)]
+    fan = sj.Fanout(jobs=2, domain_base=33)
+    res = st.run_cases(cases, tmp_path / "out", base, 0.0, progress=False, fanout=fan)
+    assert [r.case.key for r in res] == ["mit", "a1", "a3", "a1_again"]
+    assert all(r.metrics is not None for r in res)
+    # the two baselines side by side in domains 33 and 34, the mitigated row after its baseline
+    # with the baseline's series; the twin of a1 shares its run
+    assert [(k, d) for k, d, _ in calls] == [("a1", 33), ("a3", 34), ("mit", 33)]
+    assert calls[2][2] == "series of a1" and calls[0][2] is None
+    assert res[3].run_dir == res[1].run_dir
+    # every row that ran is stamped for the cache: a second study runs nothing
+    calls.clear()
+    res2 = st.run_cases(cases, tmp_path / "out", base, 0.0, progress=False, fanout=fan)
+    assert calls == [] and [r.metrics for r in res2] == [r.metrics for r in res]

@@ -60,10 +60,6 @@ def main(args) -> int:
                           "fault matrix runs its rows one at a time (--domain-id)")
     fanout = Fanout(jobs, args.dask, args.domain_base)
     fanout.check()
-
-    def terminate(signum, frame):
-        raise KeyboardInterrupt   # SIGTERM: stop the running rows' nodes, like Ctrl-C
-    signal.signal(signal.SIGTERM, terminate)
     today = dt.date.today().isoformat()
     default = f"reports/{today}" if args.which == "all" else f"reports/{today}-{args.which}"
     out_dir = Path(args.out or default).resolve()
@@ -79,6 +75,10 @@ def main(args) -> int:
         print(report)
         print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
         return 0 if ok else 1
+
+    def terminate(signum, frame):
+        raise KeyboardInterrupt   # SIGTERM: stop the running rows' nodes, like Ctrl-C
+    signal.signal(signal.SIGTERM, terminate)
     base = st.base_scenario(Path(args.base))
     if args.which == "all":
         from .study_all import run_all

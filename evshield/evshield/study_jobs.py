@@ -13,7 +13,9 @@ It is a plain picklable function of picklable arguments, so the same job runs
   runs the graph in a scratch folder and sends the whole run folder back as
   bytes (metrics, PNG, run.json, params, logs, bag), which the client writes
   into the row's run folder.  The report writer and the cache then see the
-  same folder whichever way the row ran.
+  same folder whichever way the row ran.  The scenario's files must be
+  readable on the workers under the same paths (``package://`` paths always
+  are; relative paths resolve against the client's report folder).
 
 Every running row has a ROS domain of its own: the client leases domains
 ``domain_base + 0 .. slots - 1`` to the rows it dispatches and takes a domain
