@@ -469,16 +469,74 @@ class GridCase:
         if len(eig.dead_algeb_idx):
             fx, fy, gx, gy = eig._eliminate_algebs(fx, fy, gx, gy)
         eig._regularize_dead_columns(gy)
-        As = eig._reduce(fx, fy, gx, gy, Tf, dense=True)
-        if Cs is not None:
-            As = eig._apply_state_constraints(As, Cs)
-        As = np.array(matrix(As))
+        As = np.array(matrix(eig._reduce(fx, fy, gx, gy, Tf, dense=True)))
         names = [str(nm) for nm in eig.x_name]
+        if Cs is not None:
+            C_np = np.zeros(Cs.size)
+            C_np[list(Cs.I), list(Cs.J)] = list(Cs.V)
+            As, names = apply_state_constraints(As, C_np, names, n_fixed=k)
         if names[-k:] != [f"u{i}" for i in range(k)]:
             raise CaseError("state reduction eliminated an input pseudo-state")
         if np.abs(As[-k:, :]).max() > 1e-12:
             raise CaseError("input pseudo-states are not constant after reduction")
         return As[:-k, :-k], As[:-k, -k:], names[:-k]
+
+
+def apply_state_constraints(A, C, names, n_fixed=0, tol=1e-12):
+    """Eliminate one state per linear constraint ``0 = C x`` from ``x' = A x``.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix from the Schur complement (ANDES ``EIG._reduce``).
+    C : (nc, n) array_like
+        Constraints on the state perturbations: the dead algebraic rows
+        (``g_y`` row zero, ``g_x`` row not) of the folded system.
+    names : sequence of str
+        State names, length ``n``.
+    n_fixed : int
+        The last ``n_fixed`` states (input pseudo-states) are never eliminated.
+
+    Returns
+    -------
+    A_red : (n - nc, n - nc) ndarray
+    names_red : list of str
+
+    Notes
+    -----
+    With dependent states ``d`` and free states ``f``,
+    ``x_d = -C_d^-1 C_f x_f`` and ``A_red = A[f, :] R`` (``R`` the
+    substitution), as in ANDES ``EIG._apply_state_constraints``.  What
+    differs is the choice of ``d``.  ANDES takes the largest coefficient of
+    each row, ties broken by an unstable sort.  A constraint such as IEEEST's
+    ``0 = F1_y - F2_x2`` (a second-order lead-lag ``F2`` with zero time
+    constants, bypassed as ``y = u``) ties, and eliminating ``F1_y`` keeps
+    ``F2_x2' = x1`` where ``x1`` is a regularized (zero) algebraic variable of
+    the folded system: the stabilizer's input freezes.  Here a state whose
+    row of ``A`` is zero (the reduction left its derivative undetermined:
+    it is fixed by the constraint, not by a differential equation) is
+    preferred, then the largest coefficient, then the first state.
+    """
+    A = np.asarray(A, dtype=float)
+    C = np.atleast_2d(np.asarray(C, dtype=float))
+    n = A.shape[0]
+    if A.shape != (n, n) or C.shape[1] != n or len(names) != n:
+        raise DimensionError(f"state constraints: A {A.shape}, C {C.shape}, {len(names)} names")
+    undetermined = np.abs(A).max(axis=1) <= tol
+    dep, used = [], set()
+    for i, row in enumerate(np.abs(C)):
+        cand = [j for j in np.nonzero(row > tol)[0] if j < n - n_fixed and j not in used]
+        if not cand:
+            raise CaseError(f"state constraint {i} has no state left to eliminate")
+        j = min(cand, key=lambda j: (not undetermined[j], -row[j], j))
+        dep.append(j)
+        used.add(j)
+    dep = np.array(dep, dtype=int)
+    free = np.setdiff1d(np.arange(n), dep)
+    R = np.zeros((n, free.size))
+    R[free, np.arange(free.size)] = 1.0
+    R[dep, :] = -np.linalg.solve(C[:, dep], C[:, free])
+    return A[free, :] @ R, [names[j] for j in free]
 
 
 def _remove_reference_and_constant_states(A, B, Bd, C, names, tol=1e-9):
