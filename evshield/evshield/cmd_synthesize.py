@@ -72,9 +72,11 @@ def add_parser(sub) -> None:
 def paper_attacks(full, frame_period_s: float):
     """The paper's four 800 MW attacks as :class:`offline_synthesis.tune.LinearAttack` laws
     on the full linear model (attacks 3 and 4: the attacker_node frequency-feedback designs),
-    and the attack-3 gain on ``full.Bd`` (MW/Hz) for the attack-gain margin."""
+    and the attack-3 gain on ``full.Bd`` (MW/Hz) for the attack-gain margin.  An attack
+    whose design fails on this grid (SynthesisError) is left out, with a progress line."""
     from attacker_node.core import attacker_model
     from attacker_node.dynamic import design_frequency_feedback_attack
+    from offline_synthesis.errors import SynthesisError
     from offline_synthesis.modes import EM_BAND_HZ
     from offline_synthesis.tune import LinearAttack
 
@@ -114,8 +116,14 @@ def paper_attacks(full, frame_period_s: float):
                               (4, ATTACK4_BUSES,
                                ATTACK4_MW * np.asarray(ATTACK4_LOADS_MW) / sum(ATTACK4_LOADS_MW))):
         own = attacker_model(full, bus_set)
-        att = design_frequency_feedback_attack(own, lambda_att=ATTACK_LAMBDA[n],
-                                               frame_period_s=frame_period_s)
+        try:
+            att = design_frequency_feedback_attack(own, lambda_att=ATTACK_LAMBDA[n],
+                                                   frame_period_s=frame_period_s)
+        except SynthesisError as exc:
+            # e.g. the static-exciter case: the attacker's design destabilizes another mode
+            progress(f"attack {n}: no frequency-feedback attack for this grid ({exc}); "
+                     f"left out of the tuning and the attack-gain margins")
+            continue
         out.append(LinearAttack(f"attack {n} (frequency feedback)", own.Bd, feedback(att, limit)))
         if list(bus_set) == list(buses):
             directions[f"attack {n}"] = att.K
