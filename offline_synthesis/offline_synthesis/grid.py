@@ -142,6 +142,13 @@ class GridCase:
         ss.TDS.config.save_every = 0
         ss.TDS.config.criteria = 0
         ss.TDS.config.tol = float(newton_tol)
+        # ANDES accepts a step as converged when its Newton increments alternate
+        # (anti-windup limiters flipping, "chattering") after chatter_iter
+        # iterations, even with large increments: the algebraic outputs then keep
+        # unlimited values (a SEXS field voltage of 16 pu against EMAX = 7 while the
+        # limited state sat at 7).  Never accepting it sends such steps to the
+        # step halving of advance() instead.
+        ss.TDS.config.chatter_iter = ss.TDS.config.max_iter + 1
         if not self.pss:
             ss.IEEEST.u.v[:] = [0] * ss.IEEEST.n
         with _quiet():

@@ -136,23 +136,23 @@ def test_linear_matches_nonlinear_50mw_step_bus4(linearized):
 
 def test_exciter_output_limits_bind_and_hold():
     """800 MW over buses 3, 4, 24, 29 without stabilizers: the swings grow until the
-    exciters sit on their ceiling or floor, and no output goes past them."""
+    exciters sit on their ceiling or floor, and the field voltage they apply (``vout``,
+    the machines' ``vf``) does not go past them."""
     g = GridCase(CASE, pss=False)
     g.init()
     sexs = g.system.SEXS
-    addr = np.asarray(sexs.LAW_y.a)
+    state, out = np.asarray(sexs.LAW_y.a), np.asarray(sexs.vout.a)
     emax, emin = np.asarray(sexs.EMAX.v), np.asarray(sexs.EMIN.v)
     g.set_attack([200.0] * 4)
-    hi = lo = np.asarray(g.system.dae.x[addr]).copy()
-    try:
-        for k in range(int(15.0 / DT_S)):
-            g.advance((k + 1) * DT_S)
-            e = g.system.dae.x[addr]
-            hi, lo = np.maximum(hi, e), np.minimum(lo, e)
-    except Exception:  # the unstable grid may collapse: the limits seen so far count
-        pass
-    assert np.all(hi <= emax + 1e-6) and np.all(lo >= emin - 1e-6)
-    assert np.any(hi >= emax - 1e-3) or np.any(lo <= emin + 1e-3)
+    binding = 0
+    worst = 0.0
+    for k in range(int(10.0 / DT_S)):
+        g.advance((k + 1) * DT_S)
+        x, v = g.system.dae.x[state], g.system.dae.y[out]
+        binding += bool(np.any((x >= emax - 1e-6) | (x <= emin + 1e-6)))
+        worst = max(worst, float(np.max(v - emax)), float(np.max(emin - v)))
+    assert binding >= 50          # on a limit for at least 0.5 s in all
+    assert worst < 0.05           # pu past a limit, at most (Newton tolerance)
 
 
 def test_committed_linear_model_is_the_fresh_linearization(linearized):
