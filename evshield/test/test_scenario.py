@@ -24,6 +24,25 @@ def test_default_scenario_file_is_valid():
     assert sc.resolve("controller.gain_file").name == "mixed_robust"
 
 
+def test_static_exciter_scenario_uses_its_case_and_gain(tmp_path):
+    """The issue-13 case with its own gain; the observer's check refuses the base case's gain."""
+    from offline_synthesis.errors import GainFileError
+    from offline_synthesis.gainfile import load_gain_file
+
+    sc = scn.load(REPO / "scenarios" / "static_exciters_attack1.yaml")
+    assert sc["plant.type"] == "andes" and sc["attack.type"] == "static"
+    assert sc.resolve("plant.case").name == "ieee39_static_exciters.xlsx"
+    p = node_parameters(sc, tmp_path / "bag")
+    assert p["grid_sim"]["case_path"].endswith("ieee39_static_exciters.xlsx")
+    expected = p["observer"]["expected_case_hash"]
+    assert expected == p["defender"]["expected_case_hash"]
+    assert load_gain_file(sc.resolve("controller.gain_file"), expected).case_hash == expected
+    base_gain = sc.resolve("controller.gain_file").parent / "mixed_robust"
+    with pytest.raises(GainFileError, match="made for case") as err:
+        load_gain_file(base_gain, expected)
+    assert "\n" not in str(err.value)
+
+
 BAD = [
     ({"duration_s": "long"}, r"duration_s: expected a number, got 'long'"),
     ({"duration_s": 0}, r"duration_s: must be > 0"),

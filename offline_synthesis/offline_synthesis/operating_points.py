@@ -67,16 +67,14 @@ import dataclasses
 import io
 import logging
 import math
-import os
-import re
 import sys
 import time
-import zipfile
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from .case_build import XLSX_TIMESTAMP, write_reproducible  # noqa: F401 (re-exported)
 from .errors import CaseError
 from .grid import DEFAULT_CASE, S_BASE_MVA, GridCase
 
@@ -99,8 +97,6 @@ GAIN_DIR = Path(__file__).parent / "gains"
 
 #: Static generator parameters scaled with the dispatch when ratings are scaled.
 STATIC_GEN_RATINGS = ("Sn", "pmax", "pmin", "qmax", "qmin")
-#: Timestamp written into the xlsx core properties (reproducible bytes).
-XLSX_TIMESTAMP = "2000-01-01T00:00:00Z"
 #: Parameters ANDES changes at every initialization (static generators handed over
 #: to the machines); not limit adjustments.
 _STATUS_PARAMS = ("u", "ue")
@@ -201,8 +197,6 @@ def scale_case(target_mw: float, out_path, base_case=None, *, scale_ratings: boo
     >>> scale_case(AVERAGE_LOAD_MW, "/tmp/ieee39_op6968.xlsx")  # doctest: +SKIP
     PosixPath('/tmp/ieee39_op6968.xlsx')
     """
-    from andes.io import xlsx
-
     target = float(target_mw)
     _label(target)
     base = Path(base_case) if base_case is not None else Path(str(DEFAULT_CASE))
@@ -226,31 +220,7 @@ def scale_case(target_mw: float, out_path, base_case=None, *, scale_ratings: boo
             if model.n:
                 _scale(model.Sn, k)
 
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp.xlsx")
-    with _quiet():
-        xlsx.write(ss, str(tmp), overwrite=True)
-    _make_reproducible(tmp)
-    os.replace(tmp, out)
-    return out
-
-
-def _make_reproducible(path: Path) -> None:
-    """Rewrite an xlsx (a zip) with fixed timestamps in place."""
-    with zipfile.ZipFile(path) as zin:
-        entries = [(info, zin.read(info.filename)) for info in zin.infolist()]
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zout:
-        for info, data in entries:
-            if info.filename == "docProps/core.xml":
-                data = re.sub(rb"(<dcterms:(?:created|modified)[^>]*>)[^<]*",
-                              rb"\g<1>" + XLSX_TIMESTAMP.encode(), data)
-            new = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
-            new.compress_type = zipfile.ZIP_DEFLATED
-            new.external_attr = info.external_attr
-            zout.writestr(new, data)
-    path.write_bytes(buf.getvalue())
+    return write_reproducible(ss, out_path)
 
 
 # ---------------------------------------------------------------- checks
