@@ -180,3 +180,23 @@ def test_gain_is_tied_to_its_case():
     assert "\n" not in str(err.value) and other in str(err.value)
     with pytest.raises(GainFileError):
         load_gain_file(GAIN.parent / "mixed_robust", own)
+
+
+def test_pss_tuning_reproduces_the_committed_stabilizer_data():
+    """pss_tuning's phase fit gives the committed lead constants, and its gain rule KS = 3
+    (KS = 2 leaves a swing mode below 5 %); the full sweep is ``python -m offline_synthesis.pss_tuning``."""
+    from offline_synthesis import pss_tuning as pt
+
+    g = GridCase(CASE, pss=False)
+    g.init()
+    freqs = np.linspace(pt.BAND_HZ[0], pt.BAND_HZ[1], 19)
+    gep = pt.exciter_torque_response(g, freqs)
+    # GEP lags (the loop the stabilizer must compensate) and grows with frequency
+    lag = -np.degrees(np.angle(gep))
+    assert np.all(lag[:, -1] > lag[:, 0]) and np.all(lag[:, -1] > 60)
+    lead = tuple(pt.fit_lead(gep[i], freqs)[0] for i in range(gep.shape[0]))
+    assert lead == case_build.PSS_PARAMS["T1"] == case_build.PSS_PARAMS["T3"]
+    results = pt.sweep_gain(lead, gains=(2.0, 3.0))
+    assert results[0].min_damping < pt.MIN_DAMPING <= results[1].min_damping
+    assert pt.choose_gain(results).ks == case_build.PSS_PARAMS["KS"]
+    assert pt.pss_data(lead, 3.0).items() <= case_build.PSS_PARAMS.items()
