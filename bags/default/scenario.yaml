@@ -51,6 +51,15 @@ ev:
   rate_kw: 24.0
   time_of_day_h: null
   include_private: false
+ocpp:
+  transport: none
+  security_profile: 2
+  stations_per_bus: 1
+  processes: 1
+  pki_dir: ''
+  answer_timeout_s: 0.25
+  validate_every: 0
+  station_faults: []
 faults:
   nan_frame_s: null
   seed: 0

@@ -4,33 +4,11 @@ rosbag2_bagfile_information:
   relative_file_paths:
   - bag_0.mcap
   duration:
-    nanoseconds: 21914380375
+    nanoseconds: 53754743282
   starting_time:
-    nanoseconds_since_epoch: 1797374439131044199
-  message_count: 18341
+    nanoseconds_since_epoch: 1797712050039105955
+  message_count: 18546
   topics_with_message_count:
-  - topic_metadata:
-      name: /rosout
-      type: rcl_interfaces/msg/Log
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: transient_local
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 10
-          nsec: 0
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 18
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -51,23 +29,8 @@ rosbag2_bagfile_information:
           sec: 2147483647
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 191
+    message_count: 395
   - topic_metadata:
       name: /evshield/ev_command
       type: sensor_msgs/msg/JointState
@@ -113,6 +76,73 @@ rosbag2_bagfile_information:
       type_description_hash: ''
     message_count: 3001
   - topic_metadata:
+      name: /rosout
+      type: rcl_interfaces/msg/Log
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 19
+  - topic_metadata:
       name: /evshield/ev_applied
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
@@ -134,6 +164,28 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
     message_count: 3001
+  - topic_metadata:
+      name: /evshield/run_control
+      type: std_msgs/msg/String
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 2
   - topic_metadata:
       name: /clock
       type: rosgraph_msgs/msg/Clock
@@ -201,28 +253,6 @@ rosbag2_bagfile_information:
       type_description_hash: ''
     message_count: 124
   - topic_metadata:
-      name: /evshield/run_control
-      type: std_msgs/msg/String
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: transient_local
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 2
-  - topic_metadata:
       name: /evshield/attack
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
@@ -249,10 +279,10 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797374439131044199
+      nanoseconds_since_epoch: 1797712050039105955
     duration:
-      nanoseconds: 21914380375
-    message_count: 18341
+      nanoseconds: 53754743282
+    message_count: 18546
   custom_data:
     recorder: evshield_recorder
   ros_distro: jazzy

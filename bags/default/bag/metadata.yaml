@@ -4,10 +4,10 @@ rosbag2_bagfile_information:
   relative_file_paths:
   - bag_0.mcap
   duration:
-    nanoseconds: 21936314841
+    nanoseconds: 68817273185
   starting_time:
-    nanoseconds_since_epoch: 1797374369294089233
-  message_count: 18345
+    nanoseconds_since_epoch: 1797711906509394639
+  message_count: 18630
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -29,10 +29,47 @@ rosbag2_bagfile_information:
           sec: 2147483647
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 195
+    message_count: 480
   - topic_metadata:
       name: /evshield/ev_command
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 3001
+  - topic_metadata:
+      name: /evshield/state_estimate
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
       offered_qos_profiles:
@@ -73,10 +110,99 @@ rosbag2_bagfile_information:
           sec: 2147483647
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
       type_description_hash: ''
     message_count: 18
   - topic_metadata:
       name: /evshield/ev_applied
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 3001
+  - topic_metadata:
+      name: /evshield/run_control
+      type: std_msgs/msg/String
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 2147483647
+          nsec: 4294967295
+        lifespan:
+          sec: 2147483647
+          nsec: 4294967295
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 2147483647
+          nsec: 4294967295
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 2
+  - topic_metadata:
+      name: /evshield/attack
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
       offered_qos_profiles:
@@ -163,81 +289,15 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
     message_count: 124
-  - topic_metadata:
-      name: /evshield/run_control
-      type: std_msgs/msg/String
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: transient_local
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 2
-  - topic_metadata:
-      name: /evshield/state_estimate
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 3001
-  - topic_metadata:
-      name: /evshield/attack
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 2147483647
-          nsec: 4294967295
-        lifespan:
-          sec: 2147483647
-          nsec: 4294967295
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 2147483647
-          nsec: 4294967295
-        avoid_ros_namespace_conventions: false
-      type_description_hash: ''
-    message_count: 3001
   compression_format: ''
   compression_mode: ''
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797374369294089233
+      nanoseconds_since_epoch: 1797711906509394639
     duration:
-      nanoseconds: 21936314841
-    message_count: 18345
+      nanoseconds: 68817273185
+    message_count: 18630
   custom_data:
     recorder: evshield_recorder
   ros_distro: jazzy
