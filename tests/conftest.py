@@ -24,10 +24,7 @@ from itest_support import (DOMAINS, GAIN_FILE, LINEAR_MODEL, REPO,  # noqa: E402
 @pytest.fixture
 def domain_id() -> int:
     """A ROS domain of this test alone."""
-    d = next(DOMAINS)
-    if d > 101:
-        pytest.fail("ran out of test ROS domains")
-    return d
+    return next(DOMAINS)
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,6 @@ they are skipped, saying so, while those files are missing.
 
 from __future__ import annotations
 
-import itertools
 import os
 import subprocess
 import sys
@@ -31,7 +30,33 @@ GAIN_FILE = Path(os.environ.get("EVSHIELD_TEST_GAIN_FILE") or
 """The committed gain file; ``EVSHIELD_TEST_GAIN_FILE`` points elsewhere (development stand-ins)."""
 LINEAR_MODEL = REPO / "offline_synthesis" / "offline_synthesis" / "case" / "ieee39_linear.npz"
 
-DOMAINS = itertools.count(int(os.environ.get("EVSHIELD_TEST_DOMAIN_BASE", "64")))
+class _Domains:
+    """Test ROS domains ``EVSHIELD_TEST_DOMAIN_BASE`` (default 64) .. 101, handed out in turn
+    and then again from the first: tests run one after another, and a domain comes back only
+    after every other one was used, long after its previous test's nodes (and their discovery
+    leases) are gone."""
+
+    def __init__(self, base: int, last: int = 101):
+        self.base, self.last = base, last
+        self._next = base
+
+    def take(self, n: int = 1) -> int:
+        """First of ``n`` consecutive domains."""
+        if n > self.last - self.base + 1:
+            raise ValueError(f"only {self.last - self.base + 1} test domains")
+        if self._next + n - 1 > self.last:
+            self._next = self.base
+        first, self._next = self._next, self._next + n
+        return first
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> int:
+        return self.take(1)
+
+
+DOMAINS = _Domains(int(os.environ.get("EVSHIELD_TEST_DOMAIN_BASE", "64")))
 
 
 def subprocess_env(domain_id: int | None = None) -> dict:

@@ -34,7 +34,7 @@ def install_dir(tmp_path_factory) -> Path:
     proc = colcon("--log-base", str(tmp / "log"), "build", "--build-base", str(tmp / "build"),
                   "--install-base", str(tmp / "install"), cwd=REPO / "ros_ws")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "Summary: 8 packages finished" in proc.stdout, proc.stdout[-2000:]
+    assert "Summary: 9 packages finished" in proc.stdout, proc.stdout[-2000:]
     return tmp / "install"
 
 
@@ -44,7 +44,8 @@ def test_colcon_orders_the_layers():
     assert proc.returncode == 0, proc.stderr
     order = proc.stdout.split()
     assert order[:2] == ["offline_synthesis", "evshield_base"] and order[-1] == "evshield", order
-    assert sorted(order[2:-1]) == sorted(NODES)
+    assert sorted(order[2:-1]) == sorted(NODES + ("evcs_sim",))
+    assert order.index("cms_ocpp_bridge") < order.index("evcs_sim")     # the stations sit on it
 
 
 def test_every_node_is_found_through_the_ament_index(install_dir):

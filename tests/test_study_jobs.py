@@ -26,10 +26,7 @@ ROWS = ("cs2_a1", "cs2_a3", "cs4_mixed_a1")
 
 def domains(n: int) -> int:
     """First of ``n`` consecutive ROS domains of this test alone."""
-    got = [next(DOMAINS) for _ in range(n)]
-    if got[-1] > 101 or got != list(range(got[0], got[0] + n)):
-        pytest.fail(f"no {n} consecutive test ROS domains left ({got})")
-    return got[0]
+    return DOMAINS.take(n)
 
 
 def study_base(folder: Path) -> Path:

@@ -69,7 +69,11 @@ def test_estimator_attack_grows_until_saturation(model, buses, weights, lam):
     limit = a.limit_mw
     assert np.all(np.abs(W) <= limit + 1e-9)
     assert np.all(W[:100] == 0.0)
-    early = np.abs(Y[100:600]).max()
+    # the first second of the attack, before it saturates (attack 4 on the 169-state model
+    # saturates 2.1 s after its start), against the last 5 s
+    saturated = np.isclose(np.abs(W), limit).any(axis=1)
+    assert np.argmax(saturated) > 200
+    early = np.abs(Y[100:200]).max()
     late = np.abs(Y[2500:]).max()
     assert late > 3 * early          # growing oscillation ...
     assert np.any(np.isclose(np.abs(W[2500:]), limit))  # ... bounded by the saturation

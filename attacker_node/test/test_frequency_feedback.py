@@ -10,6 +10,7 @@ from attacker_node.dynamic import (design_dynamic_attack, design_frequency_feedb
                                    estimator_attack_bound)
 from offline_synthesis.errors import SynthesisError
 from offline_synthesis.linear import LinearModel, c2d_zoh
+from offline_synthesis.modes import electromechanical_modes
 
 PERIOD_NS = 10_000_000
 DT_S = 0.01
@@ -56,7 +57,10 @@ def test_attack3_reaches_the_region_continuous_and_sampled(grid, attack3):
     # the three inter-area modes, frequencies kept
     np.testing.assert_allclose(np.sort(attack3.targeted.imag), np.sort(attack3.open_loop_modes.imag),
                                rtol=1e-4)
-    assert len(attack3.targeted) == 3
+    # every inter-area mode of the model (4 on the 169-state model: mode 4, G32 G31 G34 against
+    # G35 G36, counts as inter-area since the stabilizer inputs are no longer frozen; 3 before)
+    inter_area = [m for m in electromechanical_modes(model) if m.kind == "inter-area"]
+    assert len(attack3.targeted) == len(inter_area) >= 3
     np.testing.assert_array_equal(attack3.sensors, np.arange(10))
     np.testing.assert_allclose(attack3.closed_loop(model.A, model.Bd, model.C),
                                model.A - model.Bd @ attack3.K @ model.C)

@@ -13,6 +13,8 @@ from offline_synthesis.errors import CaseError
 
 REPO = Path(__file__).resolve().parents[2]
 CASE_FILE = NEW_ENGLAND.source
+#: The case file in the repository (the packaged one may be an installed copy).
+REPO_CASE_FILE = REPO / "offline_synthesis" / "offline_synthesis" / "case" / "new_england.yaml"
 
 
 def test_the_packaged_case_file_matches_its_andes_case():
@@ -69,7 +71,7 @@ def test_no_new_england_bus_list_outside_the_case_file():
     hits = []
     for pkg in PACKAGE_DIRS:
         for f in (REPO / pkg).rglob("*"):
-            if f.suffix not in (".py", ".yaml", ".yml") or f == CASE_FILE or "build" in f.parts \
+            if f.suffix not in (".py", ".yaml", ".yml") or f == REPO_CASE_FILE or "build" in f.parts \
                     or {"test", "tests"} & set(f.relative_to(REPO / pkg).parts):
                 continue
             for n, line in enumerate(f.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
