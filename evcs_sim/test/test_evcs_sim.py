@@ -415,7 +415,7 @@ BAD_CONFIGS = {
     "missing-url": ({"security_profile": 1, "stations": [station()]}, "url missing"),
     "missing-limit": ({"url": "ws://127.0.0.1:1", "security_profile": 1,
                        "stations": [{"id": SID, "bus": 3}]}, "limit_w missing"),
-    "non-loopback": ({"url": "ws://10.0.0.1:8000", "security_profile": 1,
+    "non-loopback": ({"url": "ws://csms.example:8000", "security_profile": 1,
                       "stations": [station()]}, "loopback"),
     "wrong-scheme": ({"url": "ws://127.0.0.1:8000", "security_profile": 2,
                       "stations": [station(password="p" * 20)]}, "wss://"),
