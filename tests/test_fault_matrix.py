@@ -15,8 +15,11 @@ def test_quick_fault_matrix_passes_every_row(tmp_path, domain_id, real_gains):
                         "--out", str(out), "--work", str(work), "--domain-id", str(domain_id)],
                        env=subprocess_env(), capture_output=True, text=True, timeout=900, cwd=tmp_path)
     rows = {r["key"]: r for r in json.loads((out / "rows.json").read_text())}
-    failed = {k: r for k, r in rows.items() if not r["ok"]}
-    assert p.returncode == 0 and not failed, (p.stderr[-3000:], failed)
+    failed = {k: {f: r[f] for f in ("criterion", "note", "lost", "published", "recorded",
+                                     "readable", "detected_ms", "max_hz", "error")}
+              for k, r in rows.items() if not r["ok"]}
+    assert not failed, failed
+    assert p.returncode == 0, p.stderr[-3000:]
     assert set(rows) == {"none", "loss5", "dup", "kill_defender", "forge_cmd", "restart_defender"}
     ref = rows["none"]["max_hz"]
     # detected when the next frame after a lost one arrives: the first gap is a frame or two

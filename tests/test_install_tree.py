@@ -124,7 +124,9 @@ def test_the_readme_full_ros_way_one_process_per_ros2_run_line(tmp_path, domain_
             except subprocess.TimeoutExpired:
                 p.kill()
     seq, _, _ = Bag(kit / "bag").pmu()
-    assert len(seq) == 201
+    # every frame of the 2 s run; started by hand, the plant may send a frame again (its
+    # resend after deadline_s) when an answer's first match came late
+    assert sorted(set(seq.tolist())) == list(range(201)), seq
 
 
 def publish_start(domain_id: int) -> None:

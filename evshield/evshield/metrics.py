@@ -244,6 +244,32 @@ def ev_impact(t_s, p_mw, capacity_mw, rate_kw: float, t_end_s: float,
                     {kw: c * evs for kw, c in cost.items()})
 
 
+#: The paper's trip band (``evshield_base.contract.TRIP_BAND_HZ``), Hz.
+TRIP_BAND_HZ = contract.TRIP_BAND_HZ
+
+
+def band_exit_s(t_s, f_hz, band_hz: tuple[float, float] = TRIP_BAND_HZ) -> float | None:
+    """First time (s) a generator frequency is outside ``band_hz``, or None.
+
+    Parameters
+    ----------
+    t_s : (T,) frame times, s
+    f_hz : (T, g) generator frequencies, Hz (frames with a non-finite value are left out, as
+           in :func:`frequency_metrics`)
+    band_hz : (low, high), Hz
+
+    >>> band_exit_s([0.0, 0.1, 0.2], [[60.0], [61.4], [61.6]])
+    0.2
+    """
+    f = np.asarray(f_hz, dtype=float)
+    if f.size == 0:
+        return None
+    valid = np.isfinite(f).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        out = valid & ~((f >= band_hz[0]) & (f <= band_hz[1])).all(axis=1)
+    return float(np.asarray(t_s, dtype=float)[np.argmax(out)]) if out.any() else None
+
+
 def _pct(mit: np.ndarray | float, base: np.ndarray | float):
     mit, base = np.asarray(mit, dtype=float), np.asarray(base, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -386,6 +412,7 @@ class RunMetrics:
     reduction : Reduction or None    against the no-mitigation run, if one was made
     tail_max_abs_dev_hz : float or None
         max |Δf| over the last :data:`TAIL_S` of the run, Hz (does an attack die out?)
+    left_band_s : float or None      first time the frequency left :data:`TRIP_BAND_HZ`, s
     """
 
     frequency: FrequencyMetrics
@@ -395,6 +422,7 @@ class RunMetrics:
     status: dict
     reduction: Reduction | None = None
     tail_max_abs_dev_hz: float | None = None
+    left_band_s: float | None = None
 
     def to_dict(self) -> dict:
         f = self.frequency
@@ -409,6 +437,7 @@ class RunMetrics:
             "ev": dataclasses.asdict(self.ev),
             "run_status": self.status,
             "tail": {"window_s": TAIL_S, "max_abs_dev_hz": self.tail_max_abs_dev_hz},
+            "trip_band": {"band_hz": list(TRIP_BAND_HZ), "left_s": self.left_band_s},
         }
         if self.reduction is not None:
             r = self.reduction
@@ -455,7 +484,7 @@ def run_metrics(series: RunSeries, window_start_s: float = 0.0,
     dev = np.asarray(series.dev_hz, dtype=float)[tail]
     tail_max = float(np.nanmax(np.abs(dev))) if dev.size and np.isfinite(dev).any() else None
     return RunMetrics(fm, ev, int(missed) if missed not in (None, "") else None, end,
-                      series.status, red, tail_max)
+                      series.status, red, tail_max, band_exit_s(series.t_s, series.f_hz))
 
 
 def format_table(m: RunMetrics) -> str:

@@ -156,6 +156,8 @@ class RecorderNode(Node):
                         forged_recorded=sum(self.writer.topics[t + FORGED_SUFFIX].count
                                             for t in SIGNED_TOPICS
                                             if t + FORGED_SUFFIX in self.writer.topics),
+                        pmu_recorded=(self.writer.topics[ct.PMU.name].count
+                                      if ct.PMU.name in self.writer.topics else 0),
                         **ru.node_counters(self))
         self.pub_diag.publish(ct.pack_diagnostics(time.time_ns(), [
             ct.pack_status(NODE_NAME, "recording", counters)]))

@@ -425,6 +425,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                       or time.monotonic() - failure_seen > 4 * sc["ros.failure_grace_s"] + 5.0):
                     break
         wall = time.monotonic() - t_start
+        if graph.state == "finished":
+            wait_for_recorder(graph, group, RECORDER_DRAIN_S)
         if sc.faults:       # the nodes' final counters (diagnostics come every diag_period_s)
             t_end = time.monotonic()
             while time.monotonic() - t_end < 1.2:
@@ -481,6 +483,31 @@ def _ocpp_summary(sc: Scenario, run_dir: Path) -> dict | None:
         return None
     from .ocpp_link import collect
     return collect(run_dir)
+
+
+#: Longest wall time a finished run waits for the recorder to hold every PMU message, s.
+RECORDER_DRAIN_S = 15.0
+
+
+def wait_for_recorder(graph: "RunGraph", group: ProcessGroup, timeout_s: float) -> bool:
+    """Spin until the recorder reports (``pmu_recorded`` in its ``/diagnostics``, every
+    second) as many PMU messages as the plant published (``pmu_published`` of its last
+    run status), so a recorder lagging behind a loaded machine is not stopped before the
+    last frames reach it.  False if it has not caught up within ``timeout_s`` wall s, or
+    there is nothing to wait for (no recorder running, no count)."""
+    import time
+
+    published = graph.counters.get("pmu_published", "")
+    rec = next((n for n in group if n.name == "recorder"), None)
+    if not published.isdigit() or rec is None:
+        return False
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and rec.poll() is None:
+        got = graph.diagnostics.get(ROS_NODE_NAMES["recorder"], {}).get("pmu_recorded", "")
+        if got.isdigit() and int(got) >= int(published):
+            return True
+        graph.spin(0.05)
+    return False
 
 
 def forged_refused(diagnostics: dict[str, dict[str, str]]) -> dict[str, int]:

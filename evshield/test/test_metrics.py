@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from evshield.metrics import (MetricsError, RunMetrics, RunSeries, format_table, ev_usage,
-                              frequency_metrics, reduction, run_metrics)
+from evshield.metrics import (TRIP_BAND_HZ, MetricsError, RunMetrics, RunSeries, band_exit_s,
+                              ev_usage, format_table, frequency_metrics, reduction, run_metrics)
 
 
 def test_frequency_metrics_by_hand():
@@ -81,6 +81,19 @@ def test_run_metrics_table_and_json(tmp_path):
     d = json.loads((tmp_path / "m.json").read_text())
     assert d["reduction_pct"]["max"] == pytest.approx(90.0) and d["scenario"] == "x"
     assert d["overall"]["max_abs_dev_hz"] == pytest.approx(0.02)
+    assert d["trip_band"] == {"band_hz": list(TRIP_BAND_HZ), "left_s": None}
+
+
+def test_band_exit_is_the_first_frame_outside_the_paper_band():
+    t = np.arange(6) * 0.1
+    f = np.full((6, 2), 60.0)
+    assert band_exit_s(t, f) is None
+    f[3, 1] = 61.51                       # over 61.5 Hz at 0.3 s
+    f[4, 0] = 57.0
+    assert band_exit_s(t, f) == pytest.approx(0.3)
+    f[3, 0] = np.nan                      # a frame with NaN is left out (an invalid frame)
+    assert band_exit_s(t, f) == pytest.approx(0.4)
+    assert band_exit_s(t[:0], f[:0]) is None
 
 
 def test_ev_impact_per_ev_energy_range_and_cost():

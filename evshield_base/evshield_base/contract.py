@@ -136,6 +136,10 @@ F_MIN_HZ = 55.0
 F_MAX_HZ = 65.0
 """Highest physically plausible generator frequency (Hz)."""
 
+TRIP_BAND_HZ = (57.5, 61.5)
+"""The paper's trip band (Hz, 2.5 % of 60 Hz): a grid whose frequency leaves it is unstable
+(its generators would trip); the plant ends a run there."""
+
 FRAME_PERIOD_S = 0.01
 """Default PMU frame period (s): 100 frames/s."""
 

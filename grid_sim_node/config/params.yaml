@@ -7,6 +7,8 @@ grid_sim:
     frame_period_s: 0.01         # PMU frame period, s
     end_time_s: 30.0             # time of the last frame, s
     deadline_s: 0.5              # lock-step: wall time to wait for a frame's answers, s
+    recorder_max_lag_frames: 500 # lock-step: wait while a recorder is more than this many PMU messages
+                                 #   behind (its reliable queue keeps 1000); 0 = never
     resend_limit: 1              # lock-step: times a frame is sent again before going on without answers
     realtime: false              # pace to the wall clock instead of lock-step
     expect_ev: true              # lock-step waits for /evshield/ev_applied
@@ -26,3 +28,5 @@ grid_sim:
     finish_linger_s: 0.5         # wall time between 'finished' and exit, s
     status_period_s: 1.0         # sim time between run_status messages, s
     diag_period_s: 1.0           # wall time between /diagnostics messages, s
+    trip_band_hz: [57.5, 61.5]   # the run ends at the first frame outside this band, Hz (paper's 2.5 %;
+                                 #   [0.0, 0.0]: never)

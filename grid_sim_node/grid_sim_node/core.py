@@ -34,6 +34,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from evshield_base.contract import (ATTACK_BUSES, EV_BUSES, NEVER_NS, NOMINAL_FREQ_HZ, NS_PER_S,
+                                    TRIP_BAND_HZ,
                                     STAT_PMU_ERROR, STAT_SYNC_ERROR, PlantInput, s_to_ns)
 from evshield_base.faults import OUT_OF_RANGE_HZ, Fault, expiry_factor
 
@@ -318,6 +319,8 @@ class GridSimConfig:
     absent_after : int          lock-step: a source (EV set-points, attack) that missed this many
                                 delivered frames in a row is not waited for until it answers again
     pmu_faults : tuple of Fault  sync_loss / out_of_range / stale faults (evshield_base.faults)
+    trip_band_hz : () or (low, high)  the run ends at the first frame whose true generator
+                                frequency (before PMU faults) is outside it, Hz; () = never
     """
 
     frame_period_s: float = 0.01
@@ -332,6 +335,7 @@ class GridSimConfig:
     expiry_ramp_s: float = 0.5
     absent_after: int = 3
     pmu_faults: tuple = ()
+    trip_band_hz: tuple = TRIP_BAND_HZ
 
     def __post_init__(self):
         object.__setattr__(self, "events", tuple(sorted(
@@ -361,6 +365,11 @@ class GridSimConfig:
             raise GridSimError(f"expiry_ramp_s must be >= 0, got {self.expiry_ramp_s}")
         if self.absent_after < 1:
             raise GridSimError(f"absent_after must be >= 1, got {self.absent_after}")
+        band = tuple(float(x) for x in self.trip_band_hz)
+        if band and not (len(band) == 2 and band[0] < NOMINAL_FREQ_HZ < band[1]):
+            raise GridSimError(f"trip_band_hz must be [] or [low, high] around "
+                               f"{NOMINAL_FREQ_HZ:g} Hz, got {list(band)}")
+        object.__setattr__(self, "trip_band_hz", band)
 
     @property
     def frame_period_ns(self) -> int:
@@ -398,6 +407,8 @@ class GridCounters:
     resent_frames: int = 0          # frames sent again after deadline_s without all answers
     nan_injected: int = 0
     events: int = 0                 # topology events applied
+    left_band_frame: int = -1       # first frame outside trip_band_hz (-1: none); the run ends
+    recorder_waits: int = 0         # lock-step polls that waited for a lagging recorder
 
 
 class GridSimCore:
@@ -465,8 +476,9 @@ class GridSimCore:
 
     @property
     def done(self) -> bool:
-        """True once the last frame (at end_time_s) has been produced."""
-        return self.seq >= self.config.n_frames - 1
+        """True once the last frame (at end_time_s), or the first outside the trip band, has
+        been produced."""
+        return self.seq >= self.config.n_frames - 1 or self.counters.left_band_frame >= 0
 
     def frame(self) -> tuple[int, int, np.ndarray, np.ndarray]:
         """``(seq, t_ns, f_hz (g,), stat (g,))`` of the current frame; counts it."""
@@ -639,3 +651,8 @@ class GridSimCore:
         if (self.ev.apply_until(t1) + self.attack.apply_until(t1) or averaged
                 or self.ev.expired(t1 + self.period_ns)):
             self.plant.set_inputs(self.ev.effective(t1), self.attack.current)
+        band = self.config.trip_band_hz
+        if band:
+            f = self.plant.freq_hz()
+            if not np.all((f >= band[0]) & (f <= band[1])):
+                c.left_band_frame = self.seq

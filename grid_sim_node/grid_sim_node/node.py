@@ -24,6 +24,8 @@ from evshield_base.faults import PMU_KINDS, FaultSpecError, FrameFaults, faults_
 from .core import AndesPlant, GridSimConfig, GridSimCore, GridSimError, LinearPlant
 
 PLANTS = ("andes", "linear")
+#: A recorder's last pmu_recorded report older than this (wall s) is not waited for.
+RECORDER_FRESH_S = 3.0
 
 
 class GridSimNode(Node):
@@ -66,6 +68,11 @@ class GridSimNode(Node):
                                                 "over this, s")
         absent_after = d("absent_after", 3, "lock-step: stop waiting for a source that missed this "
                                             "many frames in a row (until it answers again)")
+        self.recorder_max_lag = d("recorder_max_lag_frames", 500, "lock-step: wait while a recorder "
+                                  "(a node reporting pmu_recorded in /diagnostics) is more than this "
+                                  "many PMU messages behind (its queue holds 1000); 0 = never")
+        trip_band_hz = d("trip_band_hz", list(ct.TRIP_BAND_HZ), "the run ends at the first frame "
+                         "whose generator frequency is outside [low, high], Hz ([0, 0]: never)")
         faults = d("faults", "", "injected faults, JSON list (evshield_base.faults); this node "
                                  "applies PMU frame faults and sync_loss / out_of_range / stale")
         faults_seed = d("faults_seed", 0, "seed of the fault injection")
@@ -91,7 +98,8 @@ class GridSimNode(Node):
                                inject_nan_invalid=inject_nan_invalid,
                                events=tuple(e for e in events if e.strip()),
                                expiry_ramp_s=expiry_ramp_s, absent_after=absent_after,
-                               pmu_faults=tuple(f for f in fault_list if f.kind in PMU_KINDS))
+                               pmu_faults=tuple(f for f in fault_list if f.kind in PMU_KINDS),
+                               trip_band_hz=tuple(trip_band_hz) if any(trip_band_hz) else ())
         if plant == "linear":
             if not linear_model_path:
                 raise GridSimError("plant 'linear' needs linear_model_path")
@@ -114,6 +122,9 @@ class GridSimNode(Node):
         ru.subscription(self, ct.EV_APPLIED, self.applied_callback)
         ru.subscription(self, ct.ATTACK, self.attack_callback)
         ru.subscription(self, ct.RUN_CONTROL, self.control_callback)
+        if self.recorder_max_lag > 0 and not self.realtime:
+            ru.subscription(self, ct.DIAGNOSTICS, self.diagnostics_callback)
+        self._recorded: dict[str, tuple[int, float]] = {}   # recorder -> (count, when), monotonic s
         self._clock_msg = ct.msg_class(ct.CLOCK)()
         self._pmu_msg = ct.msg_class(ct.PMU)()
 
@@ -140,6 +151,25 @@ class GridSimNode(Node):
             f"{frame_period_s * 1e3:g} ms, {'realtime' if self.realtime else 'lock-step'}")
 
     # ----------------------------------------------------------- callbacks
+    def diagnostics_callback(self, msg) -> None:
+        """A recorder's count of recorded PMU messages (back-pressure, lock-step)."""
+        for st in msg.status:
+            name, _, _, values = ct.unpack_status(st)
+            got = values.get("pmu_recorded", "")
+            if got.isdigit():
+                self._recorded[name] = (int(got), time.monotonic())
+
+    def recorder_behind(self) -> bool:
+        """Lock-step: is a recorder that reported in the last 3 s more than
+        ``recorder_max_lag_frames`` PMU messages behind?  (A reliable keep-last queue drops
+        its oldest message when the reader is a whole queue behind; a recorder that stopped
+        reporting is not waited for.)"""
+        if self.recorder_max_lag <= 0 or not self._recorded:
+            return False
+        now, sent = time.monotonic(), self.core.counters.pmu_published
+        return any(now - at < RECORDER_FRESH_S and sent - count > self.recorder_max_lag
+                   for count, at in self._recorded.values())
+
     def applied_callback(self, msg) -> None:
         ru.trace("grid_applied_in", self.core.seq)
         self._offer(msg, self.core.offer_ev, ct.EV_APPLIED.name)
@@ -238,6 +268,10 @@ class GridSimNode(Node):
     def _maybe_advance(self) -> None:
         if (self.state == "running" and not self.realtime
                 and self.core.answered(self.expect_ev, self.expect_attack)):
+            if self.recorder_behind():
+                self.core.counters.recorder_waits += 1
+                self._frame_sent = time.monotonic()      # answered: no resend while waiting
+                return
             self.advance(complete=True)
 
     def advance(self, complete: bool) -> None:
@@ -245,7 +279,7 @@ class GridSimNode(Node):
             if self.core.done:
                 if not complete:
                     self.core.counters.missed_deadlines += 1
-                self.finish("finished")
+                self.finish(self.end_note())
                 return
             t0 = time.monotonic()
             try:
@@ -261,7 +295,7 @@ class GridSimNode(Node):
             self._resends = 0
             self.publish_frame()
             if self.realtime and self.core.done:
-                self.finish("finished")
+                self.finish(self.end_note())
             # lock-step: a withheld frame reached nobody, so nobody answers it: go on now
             if self.realtime or not self.core.withheld:
                 return
@@ -285,6 +319,15 @@ class GridSimNode(Node):
         self._frame_sent = time.monotonic()
         if seq % self.status_every == 0:
             self.publish_status()
+
+    def end_note(self) -> str:
+        """'finished', or where the frequency left the trip band (the run ends there)."""
+        seq = self.core.counters.left_band_frame
+        if seq < 0:
+            return "finished"
+        low, high = self.core.config.trip_band_hz
+        return (f"unstable: the frequency left the {low:g}-{high:g} Hz trip band at frame {seq} "
+                f"(t = {seq * self.core.period_ns / ct.NS_PER_S:.2f} s); run ended there")
 
     def finish(self, note: str) -> None:
         if self.state != "running":

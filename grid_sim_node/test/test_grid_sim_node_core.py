@@ -132,10 +132,35 @@ def test_nan_injection_hook(model):
     (dict(effect_quantum_s=0.003), "divide"),
     (dict(ev_buses=(3, 3)), "distinct"),
     (dict(end_time_s=-1.0), "end_time_s"),
-], ids=["period", "quantum", "buses", "end"])
+    (dict(trip_band_hz=(61.5, 57.5)), "trip_band_hz"),
+    (dict(trip_band_hz=(58.0,)), "trip_band_hz"),
+], ids=["period", "quantum", "buses", "end", "band_order", "band_len"])
 def test_bad_config(kw, match):
     with pytest.raises(GridSimError, match=match):
         GridSimConfig(**kw)
+
+
+def test_leaving_the_trip_band_ends_the_run_at_that_frame(model):
+    """A load step big enough to take the frequency out of a narrow band: the frame that
+    leaves it is the run's last (``done``), counted in ``left_band_frame``; without a band
+    the same run goes on."""
+    def run(band):
+        core = make_core(model, trip_band_hz=band)
+        u = np.full(model.n_inputs, 400.0)
+        seen = []
+        while not core.done:
+            answer(core, u)
+            core.step()
+            seen.append(np.abs(core.frame()[2] - 60.0).max())
+        return core, np.array(seen)
+
+    free, dev = run(())
+    assert free.counters.left_band_frame == -1 and free.seq == free.config.n_frames - 1
+    edge = 0.5 * dev.max()                       # a band the free run leaves half-way up
+    core, _ = run((60.0 - edge, 60.0 + edge))
+    first_out = int(np.argmax(dev > edge)) + 1   # frame seq k+1 follows step k
+    assert core.counters.left_band_frame == first_out == core.seq
+    assert core.seq < free.seq
 
 
 @pytest.mark.parametrize("text, kind, args, t_ns", [

@@ -32,8 +32,9 @@ MS = 1_000_000
 
 
 def make_core(timing, ramp_s, absent_after):
+    # random inputs of any size: the trip band (which would end the run) is off here
     cfg = GridSimConfig(end_time_s=1000.0, input_timing=timing, expiry_ramp_s=ramp_s,
-                        absent_after=absent_after)
+                        absent_after=absent_after, trip_band_hz=())
     return GridSimCore(copy.deepcopy(PLANT), cfg)
 
 
