@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from typing import Protocol, Sequence
 
 import numpy as np
@@ -106,12 +107,24 @@ class ClusterQuantizer:
         self.unit_w = float(evs_per_cluster) * float(rate_kw) * 1e3    # W per cluster
 
     def quantize(self, p_w, q_var, limit_w, limit_var):
+        """Whole clusters of every channel: arrays (or scalars) of W / var -> the same shapes."""
         u = self.unit_w
 
         def whole(x, limit):
             q = np.round(x / u) * u
             over = np.abs(q) > np.asarray(limit) * (1 + 1e-12)
             return np.where(over, np.trunc(x / u) * u, q)
+        return whole(p_w, limit_w), whole(q_var, limit_var)
+
+    def quantize_one(self, p_w: float, q_var: float, limit_w: float,
+                     limit_var: float) -> tuple[float, float]:
+        """:meth:`quantize` of one channel on Python floats (a charging station's own law;
+        ``round`` and ``np.round`` both round half to even), about 20x cheaper on scalars."""
+        u = self.unit_w
+
+        def whole(x: float, limit: float) -> float:
+            q = round(x / u) * u
+            return math.trunc(x / u) * u if abs(q) > limit * (1 + 1e-12) else float(q)
         return whole(p_w, limit_w), whole(q_var, limit_var)
 
 

@@ -478,7 +478,7 @@ class SetpointLogic:
         if self.spec.reject_every and self.requests % self.spec.reject_every == 0:
             return "FaultInjection"
         if self.unit_w:
-            qp, qq = self.quantize(dp, setpoint_var)
+            qp, qq = self.quantizer.quantize_one(dp, setpoint_var, self.limit_w, self.limit_var)
         else:
             qp, qq = dp, setpoint_var
         if self.uncertainty > 0 and self.per_frame:
@@ -488,20 +488,6 @@ class SetpointLogic:
         self.dq = min(max(float(qq) * self._fq, -lq), lq)
         self.until_ns = now_ns + self.validity_ns
         return None
-
-    def quantize(self, dp_w: float, dq_var: float) -> tuple[float, float]:
-        """:meth:`ClusterQuantizer.quantize` for one station, on Python floats.
-
-        The same law (nearest whole cluster, towards zero where the nearest exceeds the
-        limit; ``round`` and ``np.round`` both round half to even) at about 1/20 of the
-        cost of the numpy version on scalars; the tests check both agree.
-        """
-        u = self.unit_w
-
-        def whole(x: float, limit: float) -> float:
-            q = round(x / u) * u
-            return math.trunc(x / u) * u if abs(q) > limit * (1 + 1e-12) else float(q)
-        return whole(dp_w, self.limit_w), whole(dq_var, self.limit_var)
 
     def applied(self, now_ns: int) -> tuple[float, float]:
         """Total active (W) and reactive (var) power applied at ``now_ns``."""

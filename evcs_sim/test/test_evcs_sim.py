@@ -168,7 +168,7 @@ def test_scalar_quantizer_equals_cluster_quantizer(x, y, half, lim):
         if abs(dp) > lim or abs(dq) > lim:
             continue
         want = ref.quantize(np.array([dp]), np.array([dq]), lim, lim)
-        assert logic.quantize(dp, dq) == (float(want[0][0]), float(want[1][0]))
+        assert logic.quantizer.quantize_one(dp, dq, lim, lim) == (float(want[0][0]), float(want[1][0]))
 
 
 @pytest.mark.parametrize("per_frame", [True, False], ids=["per-frame", "once"])

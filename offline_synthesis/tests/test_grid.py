@@ -5,8 +5,8 @@ import pytest
 
 from offline_synthesis.errors import CaseError, DimensionError
 from offline_synthesis.grid import ATTACK_BUSES, LOAD_BUSES, GridCase
-from offline_synthesis.linear import c2d_zoh
 from offline_synthesis.modes import electromechanical_modes, inter_area_mode
+from step_check import step_against_linear
 
 DT_S = 0.01
 
@@ -21,17 +21,6 @@ def grid():
 @pytest.fixture(scope="module")
 def model(grid):
     return grid.linearize()
-
-
-def simulate_linear(model, w_mw, n_steps, dt_s=DT_S):
-    """Frequency deviations (n_steps, 10) Hz for a constant attack input, ZOH."""
-    Ad, Bw = c2d_zoh(model.A, model.Bd, dt_s)
-    x = np.zeros(model.n_states)
-    y = np.empty((n_steps, model.n_outputs))
-    for k in range(n_steps):
-        x = Ad @ x + Bw @ w_mw
-        y[k] = model.C @ x
-    return y
 
 
 def test_case_loads_are_matpower(grid):
@@ -60,19 +49,9 @@ def test_attack_column_equals_ev_p_column(model):
 
 
 def test_linear_matches_nonlinear_50mw_step_bus4(model):
-    g = GridCase()
-    g.init()
-    f0 = g.freq_hz().copy()
-    w = np.array([0.0, 50.0, 0.0, 0.0])
-    g.set_attack(w)
-    n = int(10.0 / DT_S)
-    y_nl = np.empty((n, 10))
-    for k in range(n):
-        g.advance((k + 1) * DT_S)
-        y_nl[k] = g.freq_hz() - f0
-    y_lin = simulate_linear(model, w, n)
+    y_nl, rel_rms = step_against_linear(GridCase(), model, np.array([0.0, 50.0, 0.0, 0.0]),
+                                        dt_s=DT_S)
     assert y_nl.min() < -0.01  # the step really moved the frequency
-    rel_rms = np.sqrt(np.mean((y_nl - y_lin) ** 2)) / np.sqrt(np.mean(y_nl ** 2))
     assert rel_rms < 0.02
 
 

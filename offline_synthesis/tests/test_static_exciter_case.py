@@ -15,9 +15,10 @@ import scipy.linalg
 
 from offline_synthesis import case_build
 from offline_synthesis.grid import DEFAULT_CASE, LOAD_BUSES, GridCase, case_digest
-from offline_synthesis.linear import LinearModel, c2d_zoh
+from offline_synthesis.linear import LinearModel
 from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 from offline_synthesis.pss_tuning import dae_pencil
+from step_check import step_against_linear
 
 CASE = DEFAULT_CASE.parent / "ieee39_static_exciters.xlsx"
 LINEAR = DEFAULT_CASE.parent / "ieee39_linear_static_exciters.npz"
@@ -113,24 +114,9 @@ def test_linear_matches_nonlinear_50mw_step_bus4(linearized):
     pss, _, model = linearized
     if not pss:
         pytest.skip("the PSS model is the one committed and used for synthesis")
-    g = GridCase(CASE, pss=True)
-    g.init()
-    f0 = g.freq_hz().copy()
-    w = np.array([0.0, 50.0, 0.0, 0.0])
-    g.set_attack(w)
-    n = int(10.0 / DT_S)
-    y_nl = np.empty((n, 10))
-    for k in range(n):
-        g.advance((k + 1) * DT_S)
-        y_nl[k] = g.freq_hz() - f0
-    Ad, Bw = c2d_zoh(model.A, model.Bd, DT_S)
-    x = np.zeros(model.n_states)
-    y_lin = np.empty_like(y_nl)
-    for k in range(n):
-        x = Ad @ x + Bw @ w
-        y_lin[k] = model.C @ x
+    y_nl, rel_rms = step_against_linear(GridCase(CASE, pss=True), model,
+                                        np.array([0.0, 50.0, 0.0, 0.0]), dt_s=DT_S)
     assert y_nl.min() < -0.01  # the step really moved the frequency
-    rel_rms = np.sqrt(np.mean((y_nl - y_lin) ** 2)) / np.sqrt(np.mean(y_nl ** 2))
     assert rel_rms < 0.02
 
 
