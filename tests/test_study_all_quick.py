@@ -1,5 +1,7 @@
 """`evshield study all --quick`: one row of every family of the paper's studies, the report and
-its figures, then the same command again, which reuses every finished run."""
+its figures, then the same command again, which reuses every finished run.  It tests the
+study's machinery (rows, parameters reaching the nodes, report, cache), so its rows run on the
+full-order linear plant; `test_study_quick.py` runs the case and delay studies on ANDES."""
 
 import json
 import re
@@ -18,7 +20,7 @@ def max_hz(out, key):
 
 
 def test_quick_all_report_figures_and_cache(tmp_path, domain_id):
-    out = run_quick_study("all", tmp_path, domain_id)
+    out = run_quick_study("all", tmp_path, domain_id, plant="linear")
     report = (out / "REPORT.md").read_text()
     for section in ("Table 2", "Table 3", "Table 4", "Fig. 26", "Clustering", "normal fluctuations",
                     "Operating points", "EV fleet", "EV range and cost"):
@@ -49,5 +51,5 @@ def test_quick_all_report_figures_and_cache(tmp_path, domain_id):
     assert thr["/**"]["ros__parameters"]["threshold_hz"] == pytest.approx(float(found.group(1)))
     assert 0.0 < float(found.group(1)) < 0.2
     # again: every row comes from the cache, and the report is written again
-    run_quick_study("all", tmp_path, domain_id, expect_cached=True)
+    run_quick_study("all", tmp_path, domain_id, expect_cached=True, plant="linear")
     assert "## Table 2" in (out / "REPORT.md").read_text()

@@ -1,4 +1,5 @@
-"""`evshield study cases|delays --quick`: the study runners end to end on the nonlinear plant."""
+"""`evshield study cases|delays --quick`: the study runners end to end (cases on the nonlinear
+plant, delays on the linear one)."""
 
 import json
 import os
@@ -9,13 +10,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_quick_study(which: str, tmp_path, domain_id, expect_cached: bool = False) -> Path:
+def run_quick_study(which: str, tmp_path, domain_id, expect_cached: bool = False,
+                    plant: str = "andes") -> Path:
     """``evshield study WHICH --quick`` on this test's ROS domain; returns the report folder.
 
-    With ``expect_cached``, every row must come from the cache of an earlier run."""
+    With ``expect_cached``, every row must come from the cache of an earlier run.  ``plant``:
+    the base scenario's plant type ('linear': the full-order linear model, for tests of the
+    study's machinery rather than of the grid)."""
     base = tmp_path / "base.yaml"
     text = (ROOT / "scenarios" / "cases" / "base.yaml").read_text()
-    base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}"))
+    assert "  type: andes\n" in text
+    base.write_text(text.replace("domain_id: 52", f"domain_id: {domain_id}")
+                    .replace("  type: andes\n", f"  type: {plant}\n"))
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "-m", "evshield.cli", "study", which, "--quick",
                            "--quiet", "--base", str(base), "--out", str(out)],
@@ -55,7 +61,8 @@ def test_quick_case_study_report(tmp_path, domain_id):
 
 
 def test_quick_delay_study_report(tmp_path, domain_id):
-    out = run_quick_study("delays", tmp_path, domain_id)
+    # the delay's way through the graph, on the linear plant (the case study above is on ANDES)
+    out = run_quick_study("delays", tmp_path, domain_id, plant="linear")
     report = (out / "REPORT.md").read_text()
     assert "| robust mixed |" in report and "(0.13)" in report   # our figure beside Table 4
     for key in ("d_mixed_0ms", "d_mixed_10ms"):

@@ -16,14 +16,17 @@ def add_parser(sub) -> None:
                         "operating points, EV range and cost) and both of the above; faults: "
                         "the fault matrix injected into the running graph (evshield.study_faults)")
     p.add_argument("--quick", action="store_true",
-                   help="a subset of 15 s runs (cases, delays: attacks 1 and 3 / the mixed "
-                        "controller at 0 and 10 ms; all: one row of every family, 1 day of "
-                        "normal fluctuations)")
+                   help="a subset of short runs (cases, delays: 15 s, attacks 1 and 3 / the mixed "
+                        "controller at 0 and 10 ms; all: 10 s, one row of every family, 1 day "
+                        "of normal fluctuations)")
     p.add_argument("--out", default=None,
                    help="report folder (default reports/<date>-<which>; all: reports/<date>)")
     p.add_argument("--switching-hz", type=float, default=None,
                    help="skip the reconnaissance run and switch at this frequency, Hz")
     p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
+    p.add_argument("--case", default=None, metavar="GRID",
+                   help="cases: the rows of one grid only: new_england (the ANDES ieee39_full "
+                        "case) or static_exciters (issue 13's case; rows se_*); default both")
     p.add_argument("--base", default="scenarios/cases/base.yaml",
                    help="the common scenario the rows override (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress line")
@@ -60,6 +63,10 @@ def main(args) -> int:
                           "fault matrix runs its rows one at a time (--domain-id)")
     fanout = Fanout(jobs, args.dask, args.domain_base)
     fanout.check()
+    if args.case is not None and args.which != "cases":
+        raise ValueError("--case is for 'study cases'")
+    if args.case is not None and args.case not in st.GRIDS:
+        raise ValueError(f"--case: unknown grid {args.case!r}; grids are {', '.join(st.GRIDS)}")
     today = dt.date.today().isoformat()
     default = f"reports/{today}" if args.which == "all" else f"reports/{today}-{args.which}"
     out_dir = Path(args.out or default).resolve()
@@ -88,8 +95,10 @@ def main(args) -> int:
         (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
         print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
         return 0 if ok else 1
-    cases, quick = ((st.case_list(), st.QUICK) if args.which == "cases"
-                    else (st.delay_case_list(), st.QUICK_DELAYS))
+    grids = (args.case,) if args.case else tuple(st.GRIDS)
+    cases, quick = ((st.case_list(grids), [k for k in st.QUICK if any(c.key == k for c in
+                                                                      st.case_list(grids))])
+                    if args.which == "cases" else (st.delay_case_list(), st.QUICK_DELAYS))
     keys = set(quick) if args.quick else set(args.only or [c.key for c in cases])
     unknown = keys - {c.key for c in cases}
     if unknown:
@@ -98,18 +107,22 @@ def main(args) -> int:
     # keep the baselines the chosen rows are measured against
     keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
     cases = [c for c in cases if c.key in keys]
-    needs_switching = any(c.values.get("attack", {}).get("type") == "switching" for c in cases)
-    hz = args.switching_hz
-    if needs_switching and hz is None:
-        print("[study] reconnaissance: the attacker's chirp through the graph", file=sys.stderr)
-        hz = st.reconnaissance(fanout.serial_base(base), out_dir, progress=not args.quiet)
-        print(f"[study] reconnaissance: switching at {hz:.3f} Hz", file=sys.stderr)
-    results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=not args.quiet,
+    switching = sorted({c.grid for c in cases
+                        if c.values.get("attack", {}).get("type") == "switching"})
+    hz = {g: args.switching_hz for g in switching} if args.switching_hz is not None else {}
+    for g in switching:
+        if g not in hz:
+            print(f"[study] reconnaissance on {g}: the attacker's chirp through the graph",
+                  file=sys.stderr)
+            hz[g] = st.reconnaissance(fanout.serial_base(base), out_dir, progress=not args.quiet,
+                                      grid=g)
+            print(f"[study] reconnaissance on {g}: switching at {hz[g]:.3f} Hz", file=sys.stderr)
+    results = st.run_cases(cases, out_dir, base, hz, progress=not args.quiet,
                            duration_s=15.0 if args.quick else None, fanout=fanout)
     if args.which == "cases":
         title = "EV-Shield case studies"
-        report = st.report_markdown(results, hz or 0.0, title + (" (quick subset)" if args.quick else ""),
-                                    st.checks(results))
+        report = st.report_markdown(results, 0.0, title + (" (quick subset)" if args.quick else ""),
+                                    st.checks(results), summary=st.grids_table(results, hz))
     else:
         title = "EV-Shield communication-delay study (paper Table 4, section 5.3)"
         report = st.report_markdown(results, 0.0, title + (" (quick subset)" if args.quick else ""),

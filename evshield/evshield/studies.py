@@ -24,6 +24,7 @@ from offline_synthesis.case_spec import NEW_ENGLAND
 from . import scenario as scn
 
 #: EV buses and the default per-bus capacity come from the topic contract.
+from evshield_base import contract
 from evshield_base.contract import EV_BUSES, default_ev_capacity_mw
 
 ATTACK_BUSES = list(NEW_ENGLAND.attack_buses)
@@ -54,6 +55,36 @@ ENGAGE_HZ = scn.default("controller.threshold_hz")
 
 
 @dataclasses.dataclass(frozen=True)
+class Grid:
+    """A grid of the case studies: the scenario overrides that select it, the suffix of its
+    gain files (``gains/<name>_robust<suffix>``) and the prefix of its row keys."""
+
+    label: str
+    values: dict
+    gain_suffix: str = ""
+    key_prefix: str = ""
+    short: str = ""          # what its rows' labels start with ('' for New England)
+    attacker: dict = dataclasses.field(default_factory=dict)   # attack n -> attacker parameters
+
+
+#: The grids of ``evshield study cases`` (``--case`` picks one): the ANDES New England case,
+#: and the one with fast static exciters, typical governors and retuned PSS (issue 13,
+#: ``offline_synthesis/case/README.md``), on which only the robust mixed gain is synthesized.
+GRIDS = {
+    "new_england": Grid("New England, ANDES ieee39_full (IEEEX1 exciters)", {}),
+    "static_exciters": Grid(
+        "New England, static exciters (SEXS, TGOV1, IEEEST)",
+        {"plant": {"case": "package://offline_synthesis/case/ieee39_static_exciters.xlsx",
+                   "model": "package://offline_synthesis/case/ieee39_linear_static_exciters.npz"}},
+        "_static_exciters", "se_", "static exciters",
+        # attack 4's buses cannot move more than one swing mode here without pulling an
+        # untargeted one unstable (the design refuses that: +0.478 1/s with the inter-area
+        # modes as targets): it targets the cheapest, the 0.711 Hz inter-area mode
+        {4: {"target_modes": "1"}}),
+}
+
+
+@dataclasses.dataclass(frozen=True)
 class Case:
     """One row of the report.
 
@@ -65,6 +96,7 @@ class Case:
     values : dict          scenario overrides (nested, as in the YAML)
     baseline : str or None key of the matching no-mitigation row
     paper : str            the paper's figure for this row ('' if none)
+    grid : str             key of :data:`GRIDS` (its values are part of ``values``)
     """
 
     key: str
@@ -73,6 +105,7 @@ class Case:
     values: dict
     baseline: str | None = None
     paper: str = ""
+    grid: str = "new_england"
 
 
 def _attack(n: int) -> dict:
@@ -98,29 +131,61 @@ def _merge(*parts: dict) -> dict:
     return out
 
 
-def _ctl(name: str | None) -> dict:
+def _ctl(name: str | None, grid: str = "new_england") -> dict:
     if name is None:
         return {"controller": {"enabled": False}}
-    return {"controller": {"enabled": True,
-                           "gain_file": f"package://offline_synthesis/gains/{name}_robust"}}
+    return {"controller": {"enabled": True, "gain_file": f"package://offline_synthesis/gains/"
+                                                         f"{name}_robust{GRIDS[grid].gain_suffix}"}}
 
 
-def case_list() -> list[Case]:
-    """Every row of ``evshield study cases``."""
-    P = {  # the paper's figures (sections 4.2-4.5, 4.9)
-        ("CS1", 1): "drop to 59 Hz, growing oscillations", ("CS1", 2): "71 Hz in 10 s",
-        ("CS1", 3): "74 Hz", ("CS2", 1): "0.4 Hz drop", ("CS2", 2): "max 1.08, mean 0.74 Hz",
-        ("CS2", 3): "max 1.58, mean 1.06 Hz", ("h2", 2): "max 0.065 (93.9 %), mean 0.04 Hz",
-        ("h2", 3): "max 0.007 (99.6 %), mean 0.004 Hz", ("hinf", 2): "0.01 Hz, recovers",
-        ("hinf", 3): "max 0.1 (93.7 %), mean 0.05 Hz",
-        ("hinf", 2, "noev"): "max 0.1 (90.7 %), mean 0.04 Hz",
-        ("h2", 3, "noev"): "max 0.06 (96.2 %), mean 0.03 Hz",
-        ("mixed", 1): "eliminated", ("mixed", 2): "max 0.006 (99.5 %), mean 0.003 Hz",
-        ("mixed", 3): "max 0.01 (99.4 %), mean 0.008 Hz", ("mixed", 4): "< 0.01 Hz",
-        ("mixed", 2, "noev"): "max 0.09 Hz (91.7 %)", ("mixed", 3, "noev"): "max 0.07 Hz (95.6 %)",
-        ("nomit", 4): "61.25 Hz mean, 61.49 Hz peak", ("line",): "eliminated",
-        ("gen",): "> 1 Hz without, 0.1 Hz with mitigation", ("est",): "(beyond the paper)",
-    }
+def case_list(grids=tuple(GRIDS)) -> list[Case]:
+    """Every row of ``evshield study cases`` on ``grids`` (keys of :data:`GRIDS`)."""
+    rows = new_england_case_list() if "new_england" in grids else []
+    for g in grids:
+        if g != "new_england":
+            rows += grid_case_list(g)
+    return rows
+
+
+def grid_case_list(grid: str) -> list[Case]:
+    """Case studies 1, 2 and 4 on another grid: attacks 1-3 without PSS, attacks 1-4 with PSS
+    without mitigation and with its robust mixed gain (paper sections 4.2, 4.3, 4.5)."""
+    gr = GRIDS[grid]
+    at = lambda n: _merge(gr.values, _attack(n),  # noqa: E731
+                          {"nodes": {"attacker": gr.attacker[n]}} if n in gr.attacker else {})
+    on = f"{gr.short}: " if gr.short else ""
+    rows = [Case(f"{gr.key_prefix}cs1_a{n}", "CS1", f"{on}attack {n}, no PSS, no mitigation",
+                 _merge(at(n), {"plant": {"pss": False}}, _ctl(None)), grid=grid,
+                 paper=PAPER[("CS1", n)]) for n in (1, 2, 3)]
+    rows += [Case(f"{gr.key_prefix}cs2_a{n}", "CS2" if n < 4 else "CS4",
+                  f"{on}attack {n}, PSS, no mitigation", _merge(at(n), _ctl(None)), grid=grid,
+                  paper=PAPER.get(("CS2", n), PAPER.get(("nomit", n), ""))) for n in (1, 2, 3, 4)]
+    rows += [Case(f"{gr.key_prefix}cs4_mixed_a{n}", "CS4", f"{on}attack {n}, robust mixed",
+                  _merge(at(n), _ctl("mixed", grid)), f"{gr.key_prefix}cs2_a{n}",
+                  PAPER[("mixed", n)], grid=grid) for n in (1, 2, 3, 4)]
+    return rows
+
+
+#: The paper's figures (sections 4.2-4.5, 4.9).
+PAPER = {
+    ("CS1", 1): "drop to 59 Hz, growing oscillations", ("CS1", 2): "71 Hz in 10 s",
+    ("CS1", 3): "74 Hz", ("CS2", 1): "0.4 Hz drop", ("CS2", 2): "max 1.08, mean 0.74 Hz",
+    ("CS2", 3): "max 1.58, mean 1.06 Hz", ("h2", 2): "max 0.065 (93.9 %), mean 0.04 Hz",
+    ("h2", 3): "max 0.007 (99.6 %), mean 0.004 Hz", ("hinf", 2): "0.01 Hz, recovers",
+    ("hinf", 3): "max 0.1 (93.7 %), mean 0.05 Hz",
+    ("hinf", 2, "noev"): "max 0.1 (90.7 %), mean 0.04 Hz",
+    ("h2", 3, "noev"): "max 0.06 (96.2 %), mean 0.03 Hz",
+    ("mixed", 1): "eliminated", ("mixed", 2): "max 0.006 (99.5 %), mean 0.003 Hz",
+    ("mixed", 3): "max 0.01 (99.4 %), mean 0.008 Hz", ("mixed", 4): "< 0.01 Hz",
+    ("mixed", 2, "noev"): "max 0.09 Hz (91.7 %)", ("mixed", 3, "noev"): "max 0.07 Hz (95.6 %)",
+    ("nomit", 4): "61.25 Hz mean, 61.49 Hz peak", ("line",): "eliminated",
+    ("gen",): "> 1 Hz without, 0.1 Hz with mitigation", ("est",): "(beyond the paper)",
+}
+
+
+def new_england_case_list() -> list[Case]:
+    """The rows of ``evshield study cases`` on the New England case of the first wave."""
+    P = PAPER
     rows: list[Case] = []
     for n in (1, 2, 3):
         rows.append(Case(f"cs1_a{n}", "CS1", f"attack {n}, no PSS, no mitigation",
@@ -262,21 +327,24 @@ def base_scenario(path: Path) -> dict:
         raise scn.ScenarioError(f"case-study base scenario {path}: {exc}") from None
 
 
-def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 60.0) -> float:
+def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 60.0,
+                   grid: str = "new_england") -> float:
     """Run the switching attacker's chirp reconnaissance through the graph; return its frequency (Hz).
 
     The attacker identifies the frequency from the PMU frames it sees and logs
-    it (``reconnaissance: switching at F Hz``); the run stops just after.
+    it (``reconnaissance: switching at F Hz``); the run stops just after.  ``grid``
+    (a key of :data:`GRIDS`) selects the grid; its run folder is ``recon`` for New England,
+    ``recon_<grid>`` for another.
     """
     from .session import run_once
 
-    values = _merge(base, {"name": "recon", "duration_s": recon_s + 1.5,
+    values = _merge(base, GRIDS[grid].values, {"name": "recon", "duration_s": recon_s + 1.5,
                            "compare_no_mitigation": False, "controller": {"enabled": False},
                            "attack": {"type": "switching", "start_s": recon_s + 1.0,
                                       "freq_hz": 0.0, "magnitude_mw": 800.0},
                            "nodes": {"attacker": {"recon_s": recon_s}}})
     sc = scn.from_dict(values, base_dir=out_dir)
-    run_dir = out_dir / "recon"
+    run_dir = out_dir / ("recon" if grid == "new_england" else f"recon_{grid}")
     log = run_dir / "logs" / "attacker.log"
     stamp = run_stamp(sc)
 
@@ -326,10 +394,13 @@ def run_stamp(sc: scn.Scenario) -> str:
     return json.dumps({"scenario": nested, "files": files}, sort_keys=True, default=str)
 
 
-def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
+def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: "float | dict[str, float]",
               progress: bool = True, duration_s: float | None = None,
               fanout: "Fanout | None" = None) -> list[CaseResult]:
     """Run every case (baselines first) and write its metrics JSON and PNG.
+
+    ``switching_hz``: the switching attack's frequency, Hz, or one per grid
+    (``{Case.grid: Hz}``, each grid's own reconnaissance).
 
     A row that fails is reported with its error; the others go on.  A row
     whose run folder already holds a finished run of the same :func:`run_stamp`
@@ -395,7 +466,8 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: float,
             if duration_s is not None:
                 values["duration_s"] = duration_s
             if values["attack"]["type"] == "switching":
-                values["attack"]["freq_hz"] = switching_hz
+                values["attack"]["freq_hz"] = (switching_hz.get(case.grid, 0.0)
+                                               if isinstance(switching_hz, dict) else switching_hz)
             scenarios[case.key] = values
             try:
                 stamps[case.key] = run_stamp(scn.from_dict(values, base_dir=out_dir))
@@ -542,7 +614,8 @@ DIFFERENCES = [
     "The ANDES New England case is much better damped than the paper's Simulink grid: the "
     "inter-area mode (0.68 Hz) has a damping ratio of 0.185 with or without PSS (`evshield "
     "model`), so the unmitigated attacks reach tenths of a Hz, not the paper's 1-14 Hz, and "
-    "removing the PSS changes little (CS1 vs CS2).",
+    "removing the PSS changes little (CS1 vs CS2; the static-exciter grid below is the one "
+    "whose PSS matters).",
     "The dynamic attacks 3 and 4 are the literature's frequency feedback (refs. [11] [12]): "
     "w = sat(-K_att df), K_att the least-norm gain that moves the undefended grid's three "
     "inter-area modes to Re(s) = +0.3 1/s (attack 4: +0.5, on buses 3, 4, 18, 39). Started by "
@@ -560,6 +633,13 @@ DIFFERENCES = [
     "passes every check at 10 ms frames and up to 10 ms delay, fits the EV fleet and keeps "
     "the paper's disk margin. They still leave a steady offset against a persistent static "
     "load.",
+    "The static-exciter grid (issue 13; fast SEXS exciters, typical TGOV1 governors, IEEEST "
+    "tuned by phase compensation) behaves like the paper's: without PSS, attacks 1-3 take it "
+    "out of the 57.5-61.5 Hz trip band within 13-20 s (the plant ends the run there, as "
+    "under-frequency relays would trip the machines); with PSS the unmitigated attacks reach "
+    "0.57-1.27 Hz, 1.8-3.6 x the first grid's. On it, attack 4's buses cannot move more than "
+    "one swing mode without pulling an untargeted mode unstable (the design refuses that), so "
+    "attack 4 targets its 0.711 Hz inter-area mode only.",
     "Rows of sections 4.3-4.8 and 5 run with the defender always engaged, as the paper's do; "
     "the trips and the threshold row (section 4.9) engage above the 0.03 Hz threshold, and so "
     "does the default scenario.",
@@ -597,12 +677,67 @@ def results_table(results: list[CaseResult], base: dict | None = None) -> str:
         red_s = f"{red['max']:.1f} % / {red['mean']:.1f} %" if red else "-"
         ev = m.get("ev", {})
         lines.append(f"| {r.case.study} | [{r.case.label}]({r.run_dir.name}/frequencies.png) |"
-                     f"{cells} {_fmt(m['overall']['max_abs_dev_hz'])} | "
+                     f"{cells} {_max_cell(m)} | "
                      f"{_fmt(m['overall']['mean_abs_dev_hz'])} | {red_s} | "
                      f"{_fmt(ev.get('energy_mwh'), 3)} | {_fmt(ev.get('peak_mw'), 1)} | "
                      f"{r.case.paper} |")
     lines += ["", "Reductions are against the matching no-mitigation row (same attack, same "
               "plant); mean |Δf| over the attack window (from the attack start)."]
+    return "\n".join(lines)
+
+
+def _band_left(m: dict) -> float | None:
+    return (m.get("trip_band") or {}).get("left_s")
+
+
+def _max_cell(m: dict) -> str:
+    """max |Δf| of a row, with the time it left the trip band (the plant ends the run there)."""
+    left = _band_left(m)
+    text = _fmt(m["overall"]["max_abs_dev_hz"])
+    if left is not None:
+        low, high = m["trip_band"]["band_hz"]
+        text += f" (unstable: left {low:g}-{high:g} Hz at {left:.2f} s)"
+    return text
+
+
+def grids_table(results: list[CaseResult], switching_hz: "dict[str, float] | None" = None) -> str:
+    """Case studies 1, 2 and 4 side by side for every grid with rows in ``results``: max / mean
+    |Δf| (Hz) per attack without PSS, with PSS, and with the grid's robust mixed gain."""
+    m = {r.case.key: r.metrics for r in results}
+    grids = [g for g in GRIDS if any(r.case.grid == g for r in results)]
+    if not grids:
+        return ""
+
+    def cell(key: str) -> str:
+        if key not in m:
+            return "-"
+        if m[key] is None:
+            return "failed"
+        left = _band_left(m[key])
+        if left is not None:
+            return f"unstable: left the band at {left:.2f} s"
+        o = m[key]["overall"]
+        return f"{o['max_abs_dev_hz']:.4f} / {o['mean_abs_dev_hz']:.4f}"
+
+    cols = [("cs1_a{n}", "no PSS"), ("cs2_a{n}", "PSS"), ("cs4_mixed_a{n}", "robust mixed")]
+    head = "| attack |" + "".join(f" {GRIDS[g].short or 'New England'}: {c} |"
+                                  for g in grids for _, c in cols)
+    lines = ["Case studies 1, 2 and 4 on " + " and on ".join(GRIDS[g].label for g in grids)
+             + ": max / mean |Δf| in Hz (mean from the attack start); a run whose frequency "
+             f"leaves the paper's {contract.TRIP_BAND_HZ[0]:g}-{contract.TRIP_BAND_HZ[1]:g} Hz "
+             "trip band is unstable and ends there.", "",
+             head + " paper: no PSS / PSS / robust mixed |",
+             "|---|" + "---|" * (len(grids) * len(cols) + 1)]
+    for n in (1, 2, 3, 4):
+        cells = "".join(f" {cell(GRIDS[g].key_prefix + k.format(n=n))} |" for g in grids
+                        for k, _ in cols)
+        paper = " / ".join(PAPER.get(k, "-") for k in (("CS1", n), ("CS2", n) if n < 4 else
+                                                      ("nomit", n), ("mixed", n)))
+        lines.append(f"| {n} |{cells} {paper} |")
+    if switching_hz:
+        lines += ["", "Attack 2 switches at the frequency each grid's reconnaissance found: "
+                  + ", ".join(f"{GRIDS[g].label} {hz:.3f} Hz" for g, hz in switching_hz.items())
+                  + "."]
     return "\n".join(lines)
 
 
@@ -688,6 +823,30 @@ def estimator_bound(gain: str = "mixed_robust") -> dict:
             "amplitude_hz": gain_hz_per_mw * float(np.linalg.norm(budget))}
 
 
+def grid_checks(m: dict) -> list[str]:
+    """Issue 13's expectations of the static-exciter grid, from the rows' metrics ``m``
+    (key -> metrics dict): without PSS, attack 2 or 3 leaves the trip band; with PSS, the
+    unmitigated attacks 2 and 3 reach at least twice the New England grid's max |Δf|."""
+    pre, out = GRIDS["static_exciters"].key_prefix, []
+    left = {n: _band_left(m[f"{pre}cs1_a{n}"]) for n in (1, 2, 3) if f"{pre}cs1_a{n}" in m}
+    if left:
+        gone = {n: t for n, t in left.items() if t is not None}
+        out.append("Static exciters, no PSS, no mitigation: " + (
+            ", ".join(f"attack {n} leaves the trip band at {t:.2f} s" for n, t in gone.items())
+            or "no attack leaves the trip band") + (
+            " (meets" if gone.keys() & {2, 3} else " (below") + " the goal: attack 2 or 3 "
+            "leaves it, as in the paper).")
+    for n in (2, 3):
+        a, b = m.get(f"{pre}cs2_a{n}"), m.get(f"cs2_a{n}")
+        if a and b:
+            ratio = a["overall"]["max_abs_dev_hz"] / b["overall"]["max_abs_dev_hz"]
+            out.append(f"Static exciters with PSS, attack {n} unmitigated: max |Δf| "
+                       f"{a['overall']['max_abs_dev_hz']:.4f} Hz = {ratio:.2f} x New England's "
+                       f"{b['overall']['max_abs_dev_hz']:.4f} Hz "
+                       f"({'meets' if ratio >= 2 else 'below'} the 2 x goal).")
+    return out
+
+
 def checks(results: list[CaseResult]) -> list[str]:
     """The issue's expectations, each stated with the numbers that decide it."""
     m = {r.case.key: r.metrics for r in results if r.metrics is not None}
@@ -696,26 +855,31 @@ def checks(results: list[CaseResult]) -> list[str]:
     def mx(key):
         return m[key]["overall"]["max_abs_dev_hz"] if key in m else None
 
-    nomit = {k: mx(k) for k in ("cs2_a1", "cs2_a2", "cs2_a3", "cs2_a4") if k in m}
-    if nomit:
-        worst = max(nomit, key=nomit.get)
-        out.append(f"Most damaging attack without mitigation (PSS): {worst} "
-                   f"({', '.join(f'{k} {v:.3f} Hz' for k, v in nomit.items())}).")
-    for n in (1, 2, 3, 4):
-        k = f"cs4_mixed_a{n}"
-        if k in m and m[k].get("reduction_pct"):
-            red = m[k]["reduction_pct"]["max"]
-            goal = 95 if n < 3 else 97
-            mean = m[k]["reduction_pct"]["mean"]
-            text = (f"Robust mixed, attack {n}: max |Δf| reduced by {red:.1f} % "
-                    f"({'meets' if red >= goal else 'below'} the {goal} % goal), mean by "
-                    f"{mean:.1f} % ({'meets' if mean >= 97 else 'below'} the 97 % goal)")
-            out.append(text + ".")
-    for n in (3, 4):
-        tail = m.get(f"cs4_mixed_a{n}", {}).get("tail", {}).get("max_abs_dev_hz")
-        if tail is not None:
-            out.append(f"Robust mixed, attack {n}: max |Δf| over the last 10 s {tail:.5f} Hz "
-                       f"({'dies out' if tail <= 0.005 else 'does not die out'}: goal <= 0.005 Hz).")
+    for g, gr in GRIDS.items():
+        pre = gr.key_prefix
+        on = "" if g == "new_england" else f" on {gr.label}"
+        nomit = {k: mx(pre + k) for k in ("cs2_a1", "cs2_a2", "cs2_a3", "cs2_a4") if pre + k in m}
+        if nomit:
+            worst = max(nomit, key=nomit.get)
+            out.append(f"Most damaging attack without mitigation (PSS){on}: {pre}{worst} "
+                       f"({', '.join(f'{pre}{k} {v:.3f} Hz' for k, v in nomit.items())}).")
+        for n in (1, 2, 3, 4):
+            k = f"{pre}cs4_mixed_a{n}"
+            if k in m and m[k].get("reduction_pct"):
+                red = m[k]["reduction_pct"]["max"]
+                goal = 95 if n < 3 else 97
+                mean = m[k]["reduction_pct"]["mean"]
+                text = (f"Robust mixed{on}, attack {n}: max |Δf| reduced by {red:.1f} % "
+                        f"({'meets' if red >= goal else 'below'} the {goal} % goal), mean by "
+                        f"{mean:.1f} % ({'meets' if mean >= 97 else 'below'} the 97 % goal)")
+                out.append(text + ".")
+        for n in (3, 4):
+            tail = m.get(f"{pre}cs4_mixed_a{n}", {}).get("tail", {}).get("max_abs_dev_hz")
+            if tail is not None:
+                out.append(f"Robust mixed{on}, attack {n}: max |Δf| over the last 10 s {tail:.5f} "
+                           f"Hz ({'dies out' if tail <= 0.005 else 'does not die out'}: goal <= "
+                           f"0.005 Hz).")
+    out += grid_checks(m)
     for n in (2, 3):
         vals = {c: mx(f"cs{3 if c != 'mixed' else 4}_{c}_a{n}") for c in ("h2", "hinf", "mixed")}
         if all(v is not None for v in vals.values()):

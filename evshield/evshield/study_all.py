@@ -152,10 +152,10 @@ def all_case_list() -> list[Case]:
             + operating_point_case_list())
 
 
-#: ``--quick``: one row of every family (with its baselines), 15 s runs, a 1-day fluctuation study.
+#: ``--quick``: one row of every family (with its baselines), 10 s runs, a 1-day fluctuation study.
 QUICK_ALL = ("t2_a3_400_mixed", "u5_robust_a3", "res_50", "cluster_a2", "fleet_0330_a2",
              "op8214_a3_own", "cs4_mixed_a3")
-QUICK_DURATION_S = 15.0
+QUICK_DURATION_S = 10.0
 QUICK_DAYS = 1.0
 
 
@@ -509,9 +509,10 @@ DIFFERENCES_ALL = st.DIFFERENCES + [
 ]
 
 
-def report_all(results: list[CaseResult], base: dict, out_dir: Path, switching_hz: float,
-               threshold: ThresholdStudy | None, profile, wall_s: float, quick: bool) -> str:
-    """``REPORT.md`` of ``evshield study all``."""
+def report_all(results: list[CaseResult], base: dict, out_dir: Path,
+               switching_hz: dict[str, float], threshold: ThresholdStudy | None, profile,
+               wall_s: float, quick: bool) -> str:
+    """``REPORT.md`` of ``evshield study all`` (``switching_hz``: {grid: Hz})."""
     res = {r.case.key: r for r in results}
     failed = [r for r in results if r.metrics is None]
     runs = {r.run_dir.name: r.metrics.get("wall_s") or 0.0 for r in results if r.metrics}
@@ -524,8 +525,9 @@ def report_all(results: list[CaseResult], base: dict, out_dir: Path, switching_h
              "full-order linear model. Reproduce: `evshield study all"
              f"{' --quick' if quick else ''}`.", ""]
     if switching_hz:
-        lines += [f"Switching attack frequency: **{switching_hz:.3f} Hz** "
-                  + ("(the linear model's least-damped mode: the quick subset skips the "
+        lines += ["Switching attack frequency: " + ", ".join(
+            f"**{hz:.3f} Hz** ({st.GRIDS[g].label})" for g, hz in switching_hz.items()) + " "
+                  + ("(the linear model's inter-area mode: the quick subset skips the "
                      "reconnaissance run)." if quick else "(the attacker's chirp reconnaissance)."),
                   ""]
     sections = [
@@ -541,6 +543,9 @@ def report_all(results: list[CaseResult], base: dict, out_dir: Path, switching_h
         ("EV fleet (section 4, Fig. 3)", fleet_markdown(profile, res, out_dir)),
         ("EV range and cost (sections 4.7-4.8)", ev_impact_markdown(res, base)),
     ]
+    grids = st.grids_table(results)
+    if grids and any(r.case.grid != "new_england" for r in results):
+        sections.insert(0, ("Case studies 1, 2 and 4 on both grids (issue 13)", grids))
     for title, body in sections:
         lines += [f"## {title}", "", body, ""]
     lines += ["## Case studies 1-4 and every row", "", st.results_table(results, base), ""]
@@ -582,32 +587,35 @@ def run_all(out_dir: Path, base: dict, quick: bool, progress: bool, switching_hz
         keys.add("threshold_a3")
     keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
     cases = [c for c in cases if c.key in keys]
-    hz = switching_hz
-    if hz is None and any(_merge(base, c.values)["attack"]["type"] == "switching" for c in cases):
-        if quick:
-            hz = _model_switching_hz()
+    hz: dict[str, float] = {}
+    for g in sorted({c.grid for c in cases if _merge(base, c.values)["attack"]["type"] == "switching"}):
+        if switching_hz is not None:
+            hz[g] = switching_hz
+        elif quick:
+            hz[g] = _model_switching_hz(g)
         else:
-            print("[study] reconnaissance: the attacker's chirp through the graph", file=sys.stderr)
-            hz = st.reconnaissance(fanout.serial_base(base) if fanout else base, out_dir,
-                                   progress=progress)
-        print(f"[study] switching at {hz:.3f} Hz", file=sys.stderr)
+            print(f"[study] reconnaissance on {g}: the attacker's chirp through the graph",
+                  file=sys.stderr)
+            hz[g] = st.reconnaissance(fanout.serial_base(base) if fanout else base, out_dir,
+                                      progress=progress, grid=g)
+        print(f"[study] {g}: switching at {hz[g]:.3f} Hz", file=sys.stderr)
     profile = fleet_profile(seed)
-    results = st.run_cases(cases, out_dir, base, hz or 0.0, progress=progress,
+    results = st.run_cases(cases, out_dir, base, hz, progress=progress,
                            duration_s=QUICK_DURATION_S if quick else None, fanout=fanout)
-    report = report_all(results, base, out_dir, hz or 0.0, threshold, profile,
+    report = report_all(results, base, out_dir, hz, threshold, profile,
                         time.monotonic() - t0, quick)
     return report, all(r.metrics is not None for r in results)
 
 
-def _model_switching_hz() -> float:
-    """Frequency of the linear model's inter-area mode, Hz."""
+def _model_switching_hz(grid: str = "new_england") -> float:
+    """Frequency of the inter-area mode of the grid's linear model (plant.model), Hz."""
     from offline_synthesis.linear import LinearModel
     from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 
-    from .scenario import resolve_path
+    from .scenario import default, resolve_path
 
-    model = LinearModel.load(resolve_path("package://offline_synthesis/case/ieee39_linear.npz",
-                                          Path(".")))
+    path = st.GRIDS[grid].values.get("plant", {}).get("model", default("plant.model"))
+    model = LinearModel.load(resolve_path(path, Path(".")))
     mode = inter_area_mode(electromechanical_modes(model))
     if mode is None:
         raise RuntimeError("the linear model has no inter-area mode")

@@ -138,3 +138,13 @@ def test_synthesize_bad_options_fail_before_andes(tmp_path, args, message):
     assert "loading the ANDES case" not in p.stderr  # refused before the slow linearization
     assert "Traceback" not in p.stderr
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("args, message", [
+    (("cases", "--case", "wecc"), "--case: unknown grid 'wecc'; grids are new_england, static_exciters"),
+    (("delays", "--case", "new_england"), "--case is for 'study cases'"),
+], ids=["unknown-grid", "not-cases"])
+def test_study_bad_case(tmp_path, args, message):
+    p = evshield("study", *args, "--out", str(tmp_path / "r"), cwd=tmp_path)
+    assert p.returncode == 2 and message in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

@@ -7,6 +7,7 @@ import pytest
 
 from evshield import scenario as scn
 from evshield import study_all as sa
+from evshield import studies as st
 from evshield.studies import CaseResult, _merge
 
 BASE = {"plant": {"type": "andes"}, "duration_s": 30.0, "attack": {"type": "static"}}
@@ -23,7 +24,7 @@ def test_rows_have_unique_keys_and_their_baselines():
 @pytest.mark.parametrize("row", sa.all_case_list(), ids=lambda r: r.key)
 def test_every_row_is_a_valid_scenario_with_existing_files(row):
     sc = scn.from_dict(_merge(BASE, row.values), base_dir=Path("."))
-    for key in ("controller.gain_file", "plant.case", "attack.model"):
+    for key in ("controller.gain_file", "plant.case", "plant.model", "attack.model"):
         if sc[key]:
             path = sc.resolve(key)
             assert path.with_suffix(".npz").exists() or path.exists(), f"{row.key}: {key} {path}"
@@ -59,3 +60,60 @@ def test_table2_shows_ours_beside_the_paper_and_dashes_for_missing_rows():
 def test_table3_reads_the_committed_gain_margins():
     md = sa.table3_markdown()
     assert md.count("| robust ") == 3 and "(0.18/5.45)" in md
+
+
+def test_the_static_exciter_rows_run_on_their_own_case_model_and_gain():
+    rows = {r.key: r for r in st.case_list(("static_exciters",))}
+    assert set(rows) == {f"se_cs1_a{n}" for n in (1, 2, 3)} | {
+        f"se_cs{s}_a{n}" for s in ("2", "4_mixed") for n in (1, 2, 3, 4)}
+    for r in rows.values():
+        plant = r.values["plant"]
+        assert plant["case"].endswith("ieee39_static_exciters.xlsx") and r.grid == "static_exciters"
+        assert plant["model"].endswith("ieee39_linear_static_exciters.npz")
+        assert plant.get("pss", True) is (not r.key.startswith("se_cs1"))
+        assert r.baseline is None or (r.baseline in rows and r.baseline == r.key.replace(
+            "cs4_mixed", "cs2"))
+        ctl = r.values["controller"]
+        assert ctl["enabled"] is False or ctl["gain_file"].endswith("mixed_robust_static_exciters")
+    assert all(r.grid == "new_england" for r in st.case_list(("new_england",)))
+
+
+def grid_result(key, max_hz, left_s=None, red=None):
+    case = next(r for r in st.case_list() if r.key == key)
+    m = {"overall": {"max_abs_dev_hz": max_hz, "mean_abs_dev_hz": max_hz / 4},
+         "trip_band": {"band_hz": [57.5, 61.5], "left_s": left_s},
+         "reduction_pct": {"max": red, "mean": red} if red is not None else None}
+    return CaseResult(case, Path("/tmp") / key, m)
+
+
+def test_grids_table_and_checks_show_instability_and_the_2x_goal():
+    res = [grid_result("se_cs1_a3", 1.9, left_s=12.34), grid_result("se_cs1_a1", 0.8),
+           grid_result("se_cs2_a3", 0.5), grid_result("cs2_a3", 0.2),
+           grid_result("se_cs2_a2", 0.3), grid_result("cs2_a2", 0.2),
+           grid_result("se_cs4_mixed_a3", 0.004, red=99.2)]
+    md = st.grids_table(res, {"static_exciters": 0.711})
+    row3 = next(line for line in md.splitlines() if line.startswith("| 3 |"))
+    assert "unstable: left the band at 12.34 s" in row3 and "0.5000 / 0.1250" in row3
+    assert "0.0040 / 0.0010" in row3 and "74 Hz" in row3 and "0.711 Hz" in md
+    text = " ".join(st.checks(res))
+    assert "attack 3 leaves the trip band at 12.34 s (meets" in text
+    assert "attack 3 unmitigated: max |Δf| 0.5000 Hz = 2.50 x" in text and "(meets the 2 x goal)" in text
+    assert "attack 2 unmitigated: max |Δf| 0.3000 Hz = 1.50 x" in text and "(below the 2 x goal)" in text
+    assert "Robust mixed on New England, static exciters (SEXS, TGOV1, IEEEST), attack 3: max |Δf| " \
+           "reduced by 99.2 % (meets the 97 % goal)" in text
+    assert "0.8000 (unstable" not in st.results_table(res) and \
+        "1.9000 (unstable: left 57.5-61.5 Hz at 12.34 s)" in st.results_table(res)
+
+
+@pytest.mark.parametrize("key", ["se_cs2_a3", "se_cs2_a4"])
+def test_the_static_exciter_grid_dynamic_attacks_can_be_designed(key):
+    """The attacker designs attacks 3 and 4 on the static-exciter model (attack 4 targeting one
+    mode there: with more, an untargeted mode goes unstable and the design refuses)."""
+    from evshield.cmd_run import preflight
+
+    row = next(r for r in st.case_list(("static_exciters",)) if r.key == key)
+    preflight(scn.from_dict(_merge(BASE, row.values), base_dir=Path(".")))
+    if key.endswith("a4"):
+        with pytest.raises(ValueError, match="untargeted mode"):
+            bad = _merge(BASE, row.values, {"nodes": {"attacker": {"target_modes": "inter-area"}}})
+            preflight(scn.from_dict(bad, base_dir=Path(".")))
