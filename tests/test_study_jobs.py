@@ -204,3 +204,18 @@ def test_the_client_books_baselines_shared_runs_and_the_cache(tmp_path, monkeypa
     calls.clear()
     res2 = st.run_cases(cases, tmp_path / "out", base, 0.0, progress=False, fanout=fan)
     assert calls == [] and [r.metrics for r in res2] == [r.metrics for r in res]
+
+
+def test_a_failed_row_says_why_in_one_line():
+    """A node that exits with its own one-line reason: the row's error carries it."""
+    from evshield.study_jobs import error_summary
+
+    text = ("node attacker (pid 7) exited with status 2; last log lines from /r/logs/attacker.log:\n"
+            "    | [INFO] [1.0] [attacker]: attack dynamic on buses [3, 4, 18, 39]\n"
+            "    | attacker: error: frequency-feedback attack design failed: untargeted mode "
+            "0.4784+0.0000j is not stable\n")
+    line = error_summary(text)
+    assert line.startswith("node attacker (pid 7) exited with status 2")
+    assert line.endswith("(attacker: error: frequency-feedback attack design failed: untargeted "
+                         "mode 0.4784+0.0000j is not stable)") and "\n" not in line
+    assert error_summary("graph not ready\n") == "graph not ready" and error_summary("") == ""

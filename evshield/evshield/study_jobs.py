@@ -191,7 +191,7 @@ def run_row(job: RowJob, domain_id: int) -> RowResult:
     except KeyboardInterrupt:
         result.interrupted, result.error = True, "interrupted"
     except (ValueError, RuntimeError, OSError) as exc:
-        result.error = (str(exc).splitlines() or [type(exc).__name__])[0]
+        result.error = error_summary(str(exc)) or type(exc).__name__
     finally:
         _IN_ROW.clear()
         if scratch is not None:
@@ -201,6 +201,18 @@ def run_row(job: RowJob, domain_id: int) -> RowResult:
             shutil.rmtree(scratch, ignore_errors=True)
         result.wall_s = time.monotonic() - t0
     return result
+
+
+def error_summary(text: str) -> str:
+    """One line for a failed row: the failure's first line and, when it quotes a node's log,
+    that node's own one-line reason (its first ``error:`` line), e.g. ``node attacker ...
+    exited with status 2; last log lines from ...: (attacker: error: ... design failed: ...)``.
+    """
+    lines = text.strip().splitlines()
+    if not lines:
+        return ""
+    why = next((ln.strip().lstrip("| ") for ln in lines[1:] if "error:" in ln), "")  # log: '  | …'
+    return lines[0] + (f" ({why})" if why else "")
 
 
 def unpack(result: RowResult, run_dir: Path) -> None:
