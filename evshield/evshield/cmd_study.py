@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
     p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
     p.add_argument("--case", default=None, metavar="GRID",
                    help="cases: the rows of one grid only: new_england (the ANDES ieee39_full "
-                        "case) or static_exciters (issue 13's case; rows se_*); default both")
+                        "case) or static_exciters (issue 13's case; rows se_*); default both; "
+                        "with --quick, that grid's counterpart of the quick subset")
     p.add_argument("--base", default="scenarios/cases/base.yaml",
                    help="the common scenario the rows override (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress line")
@@ -95,18 +96,7 @@ def main(args) -> int:
         (out_dir / "REPORT.md").write_text(report, encoding="utf-8")
         print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
         return 0 if ok else 1
-    grids = (args.case,) if args.case else tuple(st.GRIDS)
-    cases, quick = ((st.case_list(grids), [k for k in st.QUICK if any(c.key == k for c in
-                                                                      st.case_list(grids))])
-                    if args.which == "cases" else (st.delay_case_list(), st.QUICK_DELAYS))
-    keys = set(quick) if args.quick else set(args.only or [c.key for c in cases])
-    unknown = keys - {c.key for c in cases}
-    if unknown:
-        raise ValueError(f"unknown rows {sorted(unknown)}; rows are "
-                         + ", ".join(c.key for c in cases))
-    # keep the baselines the chosen rows are measured against
-    keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
-    cases = [c for c in cases if c.key in keys]
+    cases = select_rows(args.which, args.case, args.quick, args.only)
     switching = sorted({c.grid for c in cases
                         if c.values.get("attack", {}).get("type") == "switching"})
     hz = {g: args.switching_hz for g in switching} if args.switching_hz is not None else {}
@@ -132,3 +122,26 @@ def main(args) -> int:
     print(report)
     print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
     return 0 if all(r.metrics is not None for r in results) else 1
+
+
+def select_rows(which: str, case: str | None, quick: bool, only: list[str] | None) -> list:
+    """The rows of ``study cases|delays`` to run, baselines included: ``--quick`` (cases: the
+    New England subset, or its counterpart on the grid ``case`` names), ``--only``, or all
+    (of ``case``'s grid when given)."""
+    from . import studies as st
+
+    if which == "cases":
+        grids = (case,) if case else tuple(st.GRIDS)
+        cases = st.case_list(grids)
+        subset = [st.GRIDS[g].key_prefix + k for g in (grids if case else ("new_england",))
+                  for k in st.QUICK]
+    else:
+        cases, subset = st.delay_case_list(), list(st.QUICK_DELAYS)
+    keys = set(subset) if quick else set(only or [c.key for c in cases])
+    unknown = keys - {c.key for c in cases}
+    if unknown:
+        raise ValueError(f"unknown rows {sorted(unknown)}; rows are "
+                         + ", ".join(c.key for c in cases))
+    # keep the baselines the chosen rows are measured against
+    keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
+    return [c for c in cases if c.key in keys]

@@ -117,3 +117,18 @@ def test_the_static_exciter_grid_dynamic_attacks_can_be_designed(key):
         with pytest.raises(ValueError, match="untargeted mode"):
             bad = _merge(BASE, row.values, {"nodes": {"attacker": {"target_modes": "inter-area"}}})
             preflight(scn.from_dict(bad, base_dir=Path(".")))
+
+
+def test_study_cases_selects_the_rows_of_the_grid_it_is_given():
+    from evshield.cmd_study import select_rows
+
+    quick = [c.key for c in select_rows("cases", None, True, None)]
+    assert sorted(quick) == sorted(st.QUICK)                       # New England's subset
+    se = [c.key for c in select_rows("cases", "static_exciters", True, None)]
+    assert sorted(se) == sorted("se_" + k for k in st.QUICK)
+    every = select_rows("cases", "static_exciters", False, None)
+    assert every and all(c.grid == "static_exciters" for c in every)
+    assert {c.key for c in select_rows("cases", None, False, ["se_cs4_mixed_a3"])} == {
+        "se_cs4_mixed_a3", "se_cs2_a3"}                            # with its baseline
+    with pytest.raises(ValueError, match="unknown rows"):
+        select_rows("cases", "new_england", False, ["se_cs2_a1"])
