@@ -381,13 +381,16 @@ def run_study(out_dir: Path, work_dir: Path, quick: bool, only: list[str] | None
     results, t0 = [], time.monotonic()
     ref = unmit = None
     period = 0.01
-    for i, row in enumerate([Row("nomit", "no mitigation, no fault", [], "reference")] + rows, 1):
+    # the no-mitigation reference run only when a row is judged against it (loss20)
+    needs_nomit = any(r.criterion.startswith("mitigated") for r in rows)
+    refs = [Row("nomit", "no mitigation, no fault", [], "reference")] if needs_nomit else []
+    for i, row in enumerate(refs + rows, 1):
         values = _merge(base, row.overrides)
         values = _merge(values, {"name": row.key, "faults": {"inject": row.faults, "seed": 1}})
         if row.key == "nomit":
             values["controller"] = dict(values["controller"], enabled=False)
         run_dir = work_dir / row.key
-        print(f"[faults] {i}/{len(rows) + 1} {row.key}: {row.label} "
+        print(f"[faults] {i}/{len(rows) + len(refs)} {row.key}: {row.label} "
               f"({(time.monotonic() - t0) / 60:.1f} min so far)", file=sys.stderr, flush=True)
         sc = scn.from_dict(values, base_dir=Path.cwd())
         same = (run_dir / "scenario.json").exists() and json.loads(
