@@ -97,16 +97,8 @@ def main(args) -> int:
         print(f"[study] report: {out_dir / 'REPORT.md'}", file=sys.stderr)
         return 0 if ok else 1
     cases = select_rows(args.which, args.case, args.quick, args.only)
-    switching = sorted({c.grid for c in cases
-                        if c.values.get("attack", {}).get("type") == "switching"})
-    hz = {g: args.switching_hz for g in switching} if args.switching_hz is not None else {}
-    for g in switching:
-        if g not in hz:
-            print(f"[study] reconnaissance on {g}: the attacker's chirp through the graph",
-                  file=sys.stderr)
-            hz[g] = st.reconnaissance(fanout.serial_base(base), out_dir, progress=not args.quiet,
-                                      grid=g)
-            print(f"[study] reconnaissance on {g}: switching at {hz[g]:.3f} Hz", file=sys.stderr)
+    hz = st.switching_frequencies(cases, base, out_dir, not args.quiet, args.switching_hz,
+                                  recon_base=fanout.serial_base(base))
     results = st.run_cases(cases, out_dir, base, hz, progress=not args.quiet,
                            duration_s=15.0 if args.quick else None, fanout=fanout)
     if args.which == "cases":

@@ -366,6 +366,29 @@ def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 6
     return float(found()[-1])
 
 
+def switching_frequencies(cases: list[Case], base: dict, out_dir: Path, progress: bool,
+                          given_hz: float | None = None, estimate=None,
+                          recon_base: dict | None = None) -> dict[str, float]:
+    """{grid: Hz} of the switching attack for every grid with a switching row in ``cases``:
+    ``given_hz`` for all, else ``estimate(grid)`` if given (e.g. the linear model's mode),
+    else the grid's :func:`reconnaissance` through the graph (on ``recon_base``, default
+    ``base``)."""
+    hz: dict[str, float] = {}
+    grids = {c.grid for c in cases if _merge(base, c.values)["attack"]["type"] == "switching"}
+    for g in sorted(grids):
+        if given_hz is not None:
+            hz[g] = given_hz
+        elif estimate is not None:
+            hz[g] = estimate(g)
+        else:
+            print(f"[study] reconnaissance on {g}: the attacker's chirp through the graph",
+                  file=sys.stderr)
+            hz[g] = reconnaissance(base if recon_base is None else recon_base, out_dir,
+                                   progress=progress, grid=g)
+        print(f"[study] {g}: switching at {hz[g]:.3f} Hz", file=sys.stderr)
+    return hz
+
+
 def _sha256(path: Path) -> str:
     import hashlib
 

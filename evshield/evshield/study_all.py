@@ -587,18 +587,9 @@ def run_all(out_dir: Path, base: dict, quick: bool, progress: bool, switching_hz
         keys.add("threshold_a3")
     keys |= {c.baseline for c in cases if c.key in keys and c.baseline}
     cases = [c for c in cases if c.key in keys]
-    hz: dict[str, float] = {}
-    for g in sorted({c.grid for c in cases if _merge(base, c.values)["attack"]["type"] == "switching"}):
-        if switching_hz is not None:
-            hz[g] = switching_hz
-        elif quick:
-            hz[g] = _model_switching_hz(g)
-        else:
-            print(f"[study] reconnaissance on {g}: the attacker's chirp through the graph",
-                  file=sys.stderr)
-            hz[g] = st.reconnaissance(fanout.serial_base(base) if fanout else base, out_dir,
-                                      progress=progress, grid=g)
-        print(f"[study] {g}: switching at {hz[g]:.3f} Hz", file=sys.stderr)
+    hz = st.switching_frequencies(cases, base, out_dir, progress, switching_hz,
+                                  estimate=_model_switching_hz if quick else None,
+                                  recon_base=fanout.serial_base(base) if fanout else base)
     profile = fleet_profile(seed)
     results = st.run_cases(cases, out_dir, base, hz, progress=progress,
                            duration_s=QUICK_DURATION_S if quick else None, fanout=fanout)

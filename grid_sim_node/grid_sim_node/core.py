@@ -481,8 +481,13 @@ class GridSimCore:
         return self.seq >= self.config.n_frames - 1 or self.counters.left_band_frame >= 0
 
     def frame(self) -> tuple[int, int, np.ndarray, np.ndarray]:
-        """``(seq, t_ns, f_hz (g,), stat (g,))`` of the current frame; counts it."""
+        """``(seq, t_ns, f_hz (g,), stat (g,))`` of the current frame; counts it, and marks it
+        the run's last if its true frequency is outside ``trip_band_hz``."""
         f = self.plant.freq_hz().astype(float, copy=True)
+        band = self.config.trip_band_hz
+        if band and self.counters.left_band_frame < 0 and not np.all((f >= band[0])
+                                                                     & (f <= band[1])):
+            self.counters.left_band_frame = self.seq
         stat = self._stat_good
         t_ns = self.t_ns
         if self._pmu_faults:
@@ -651,8 +656,3 @@ class GridSimCore:
         if (self.ev.apply_until(t1) + self.attack.apply_until(t1) or averaged
                 or self.ev.expired(t1 + self.period_ns)):
             self.plant.set_inputs(self.ev.effective(t1), self.attack.current)
-        band = self.config.trip_band_hz
-        if band:
-            f = self.plant.freq_hz()
-            if not np.all((f >= band[0]) & (f <= band[1])):
-                c.left_band_frame = self.seq
