@@ -46,9 +46,10 @@ def add_parser(sub) -> None:
     p.add_argument("--pmu-noise-hz", type=float, default=1e-3,
                    help="PMU frequency noise (rms) of the observer weight R = noise^2 I, Hz "
                         "(default 0.001; smaller = faster observer)")
-    p.add_argument("--q-d", type=float, default=3000.0,
+    p.add_argument("--q-d", default="3000", metavar="Q_D",
                    help="observer weight of the load-disturbance state (Q = diag(I, Q_D); "
-                        "default 3000; larger = faster estimate)")
+                        "default 3000; larger = faster estimate); with --tune a comma-separated "
+                        "list is swept with every weight")
     p.add_argument("--no-disturbance-observer", action="store_true",
                    help="plain observer: no load-disturbance state, the EVs do not cancel the "
                         "estimated imbalance (u = K x_hat on the reduced state only)")
@@ -145,7 +146,11 @@ def main(args) -> int:
     _number("--r-rel", args.r_rel, positive=True)
     _number("--pmu-noise-hz", args.pmu_noise_hz, positive=True)
     _number("--lam", args.lam, positive=False)
-    _number("--q-d", args.q_d, positive=True)
+    q_ds = [_number("--q-d", q, positive=True) for q in str(args.q_d).split(",") if q.strip()]
+    if not q_ds:
+        raise ValueError("--q-d: no value given")
+    if len(q_ds) > 1 and not args.tune:
+        raise ValueError("--q-d: a list needs --tune")
     if not 0 <= _number("--eps", args.eps, positive=False) < 1:
         raise ValueError(f"--eps must be below 1, got {args.eps}")
     weights = DEFAULT_WEIGHTS
@@ -173,7 +178,7 @@ def main(args) -> int:
         kinds = (["continuous"] if controller == "hinf" or args.design == "continuous" else
                  ["sampled"] if args.design == "sampled" else ["continuous", "sampled"])
 
-        def make(kind, controller=controller, robust=robust, label=label):
+        def make(kind, q_d, controller=controller, robust=robust, label=label):
             def design(r_rel):
                 opts = SynthesisOptions(r_rel=r_rel, lam=args.lam, eps=args.eps,
                                         frame_period_s=args.frame_period_s
@@ -186,12 +191,14 @@ def main(args) -> int:
                                          attack_directions=directions,
                                          pmu_noise_hz=args.pmu_noise_hz,
                                          disturbance_observer=not args.no_disturbance_observer,
-                                         q_d=args.q_d,
+                                         q_d=q_d,
                                          progress=lambda msg: progress(f"{label}: {msg}"))
             return design
 
         if args.tune:
-            best, rows = tune({k: make(k) for k in kinds}, model, controller, attacks,
+            designs = {(k if len(q_ds) == 1 else f"{k}, q_d {q:g}"): make(k, q)
+                       for k in kinds for q in q_ds}
+            best, rows = tune(designs, model, controller, attacks,
                               float(EV_FLEET_MW), np.arange(0, model.n_inputs, 2), weights,
                               progress=lambda msg, label=label: progress(f"{label}: {msg}"))
             print(f"## {label}: effort-weight trade-off\n")
@@ -199,7 +206,7 @@ def main(args) -> int:
             print(f"\nchosen: {best.kind} design, r_rel = {best.r_rel:g}\n", flush=True)
             gain = best.gain
         else:
-            gain = make(kinds[0])(args.r_rel)
+            gain = make(kinds[0], q_ds[0])(args.r_rel)
         stem.parent.mkdir(parents=True, exist_ok=True)
         save_gain_file(stem, gain)
         progress(f"{label}: verified gain written to {stem}.npz / {stem}.json")

@@ -32,6 +32,10 @@ ATTACK4_BUSES = list(NEW_ENGLAND.attack4_buses)
 ATTACK4_LOADS_MW = [NEW_ENGLAND.loads_mw[b] for b in ATTACK4_BUSES]
 ATTACK4_MW = round(0.19 * sum(ATTACK4_LOADS_MW), 2)        # 395.96 MW, as in the paper
 
+#: Robust mixed mitigation goals per attack: (max, mean) |Δf| reduction against the unmitigated
+#: run, %, as the case-study checks judge them (the paper eliminates every attack).
+REDUCTION_GOALS_PCT = {1: (95, 97), 2: (95, 97), 3: (97, 97), 4: (97, 97)}
+
 #: Attack sections of the scenarios: attacks 1-4 of the paper.
 ATTACKS = {
     1: {"type": "static", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
@@ -890,11 +894,12 @@ def checks(results: list[CaseResult]) -> list[str]:
             k = f"{pre}cs4_mixed_a{n}"
             if k in m and m[k].get("reduction_pct"):
                 red = m[k]["reduction_pct"]["max"]
-                goal = 95 if n < 3 else 97
+                goal, goal_mean = REDUCTION_GOALS_PCT[n]
                 mean = m[k]["reduction_pct"]["mean"]
                 text = (f"Robust mixed{on}, attack {n}: max |Δf| reduced by {red:.1f} % "
                         f"({'meets' if red >= goal else 'below'} the {goal} % goal), mean by "
-                        f"{mean:.1f} % ({'meets' if mean >= 97 else 'below'} the 97 % goal)")
+                        f"{mean:.1f} % ({'meets' if mean >= goal_mean else 'below'} the "
+                        f"{goal_mean} % goal)")
                 out.append(text + ".")
         for n in (3, 4):
             tail = m.get(f"{pre}cs4_mixed_a{n}", {}).get("tail", {}).get("max_abs_dev_hz")

@@ -120,7 +120,9 @@ def attack_gain_margins(full: LinearModel, reduced: LinearModel, K, L, frame_per
     Returns
     -------
     tuple of AttackGainMargin
-        One per direction, then 'worst'.
+        One per direction, then 'worst': the smallest gain found for each loop over the
+        given directions and its least-norm search (a search in which no mode reaches the
+        boundary contributes nothing; ``inf`` if nothing destabilizes).
 
     Raises
     ------
@@ -149,7 +151,13 @@ def attack_gain_margins(full: LinearModel, reduced: LinearModel, K, L, frame_per
         g = []
         for A_c, B_c, C_c, (F, Bw, Cy) in ((A_def, Bc, Cc, (F_def, Bw_def, Cy_def)),
                                           (full.A, full.Bd, full.C, (F_und, Bw_und, full.C))):
-            d = least_norm_destabilizing_gain(A_c, B_c, C_c)
+            try:
+                d = least_norm_destabilizing_gain(A_c, B_c, C_c)
+            except SynthesisError:
+                # no mode reached the boundary within the search: that loop's smallest gain
+                # found is over the given directions only (inf without any)
+                g.append(math.inf)
+                continue
             g.append(destabilizing_scale(F, Bw, Cy, d.G / d.norm))
         # the smallest destabilizing gain found for each loop, over every direction tried
         g_def = min([g[0]] + [m.defended_mw_per_hz for m in out])

@@ -9,6 +9,10 @@ to 10 ms command delay) and then judged on what the control room needs:
 * its disk margin at skew 0 (simultaneous, eq. 48) covers the paper's Table 3
   range for that controller.
 
+Each row also shows, for information, how much the gain reduces each attack's max and mean
+|Δf| on that linear loop (:func:`reductions`): the figures the case studies judge, which on
+the IEEE-39 cases the nonlinear runs reproduce to a few tenths of a percent.
+
 Among the candidates that pass, the one with the smallest verified closed-loop
 ``||w -> y||_inf`` of the sampled full loop (relative to the open loop) wins.
 """
@@ -94,6 +98,7 @@ class TuneRow:
     delay_margin_ms: float | None = None
     attack_margin: dict | None = None    # direction -> ratio
     synthesis_s: float | None = None
+    reductions: dict | None = None       # attack name -> (max, mean) |Δf| reduction, %
 
     def cells(self) -> list[str]:
         def f(v, fmt):
@@ -106,13 +111,15 @@ class TuneRow:
               " ".join(f"{k} {v:.1f}x" for k, v in self.attack_margin.items()))
         dl = "–" if self.delay_margin_ms is None else (
             "> 100" if math.isinf(self.delay_margin_ms) else f"{self.delay_margin_ms:.0f}")
+        red = ("–" if not self.reductions else ", ".join(
+            f"{k} {mx:.1f}/{me:.1f}" for k, (mx, me) in self.reductions.items()))
         return [self.kind or "–", f"{self.r_rel:g}", f(self.hinf_ratio and 100 * self.hinf_ratio, ".2f"),
-                f(self.h2, ".3e"), f(self.peak_ev_mw, ".0f"), dm, dl, am,
+                f(self.h2, ".3e"), f(self.peak_ev_mw, ".0f"), dm, dl, am, red,
                 f(self.synthesis_s, ".0f"), "pass" if self.passed else f"fail: {self.reason}"]
 
 
 TABLE_HEAD = ["design", "r_rel", "closed/open H∞ (%)", "H2", "peak EV MW", "disk σ=0 (sampled)", "delay margin ms",
-              "attack-gain margin", "synthesis s", "verdict"]
+              "attack-gain margin", "linear-loop reduction max/mean %", "synthesis s", "verdict"]
 
 
 def format_table(rows: Sequence[TuneRow]) -> str:
@@ -135,6 +142,25 @@ def evaluate(full: LinearModel, gain: GainFile, attacks: Sequence[LinearAttack],
         if total > peak:
             peak, which = total, atk.name
     return peak, which, peak <= fleet_mw
+
+
+def reductions(full: LinearModel, gain: GainFile, attacks: Sequence[LinearAttack],
+               duration_s: float = 30.0) -> dict:
+    """Reduction of each attack's max and mean |Δf| by ``gain`` on the sampled full loop, %.
+
+    Against the same loop with ``K = 0`` (no mitigation), over all outputs and the whole
+    run (both are zero before an attack starts, so the ratio of the means is that over the
+    attack window).  Returns ``{attack name without its '(...)' detail: (max %, mean %)}``.
+    """
+    off = dataclasses.replace(gain, K=np.zeros_like(gain.K))
+    out = {}
+    for atk in attacks:
+        y_on = np.abs(simulate_loop(full, gain, atk, duration_s)[1])
+        y_off = np.abs(simulate_loop(full, off, atk, duration_s)[1])
+        out[atk.name.split(" (")[0]] = tuple(
+            100.0 * (1.0 - float(a) / float(b)) if b > 0 else math.nan
+            for a, b in ((y_on.max(), y_off.max()), (y_on.mean(), y_off.mean())))
+    return out
 
 
 def tune(design, full: LinearModel, controller: str,
@@ -209,7 +235,8 @@ def _candidate(make, kind, w, full, attacks, fleet_mw, p_columns, paper, duratio
                   sampled_disk_sigma0=extra.get("sampled_disk_margin_sigma0"),
                   delay_margin_ms=1e3 * float(extra.get("delay_margin_s", math.nan)),
                   attack_margin={k: float(v) for k, v in am.items()},
-                  synthesis_s=extra.get("timings_s", {}).get("synthesis_s"))
+                  synthesis_s=extra.get("timings_s", {}).get("synthesis_s"),
+                  reductions=reductions(full, g, attacks, duration_s))
     say(f"tune: {tag}: closed/open {100 * ratio:.2f} %, peak EV {peak:.0f} MW, "
         f"{'pass' if not reasons else 'fail: ' + row.reason}")
     return row

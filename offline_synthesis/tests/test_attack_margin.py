@@ -165,3 +165,26 @@ def test_bad_direction_shape_raises(loop):
     model, K, L = loop
     with pytest.raises(ValueError, match="direction bad"):
         attack_gain_margins(model, model, K, L, T, {"bad": np.ones((3, 2))}, worst=False)
+
+
+@pytest.mark.parametrize("with_directions", [True, False], ids=["directions", "none"])
+def test_worst_search_without_a_boundary_mode_counts_the_directions_only(
+        loop, directions, margins, monkeypatch, with_directions):
+    """A least-norm search in which no mode reaches Re(s) = 0 (as on a very robust defended
+    loop) is not a failed design: 'worst' is then the smallest gain over the directions."""
+    import offline_synthesis.attack_margin as am
+
+    def no_boundary(A, Bw, Cy, *args, **kwargs):
+        raise SynthesisError("no candidate mode reached Re(s) = 0.0 in 60 steps")
+
+    monkeypatch.setattr(am, "least_norm_destabilizing_gain", no_boundary)
+    model, K, L = loop
+    got = am.attack_gain_margins(model, model, K, L, T, directions if with_directions else None)
+    worst = got[-1]
+    assert worst.direction == "worst"
+    if with_directions:
+        assert worst.defended_mw_per_hz == min(m.defended_mw_per_hz for m in margins[:-1])
+        assert worst.undefended_mw_per_hz == min(m.undefended_mw_per_hz for m in margins[:-1])
+    else:
+        assert len(got) == 1
+        assert math.isinf(worst.defended_mw_per_hz) and math.isinf(worst.undefended_mw_per_hz)

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from offline_synthesis.errors import SynthesisError
+from offline_synthesis.linear import c2d_zoh
 from offline_synthesis.lmi import SynthesisOptions
 from offline_synthesis.pipeline import design_controller
 from offline_synthesis.tune import (PAPER_SIGMA0, TABLE_HEAD, LinearAttack, TuneRow, evaluate,
-                                    format_table, simulate_loop, tune)
+                                    format_table, reductions, simulate_loop, tune)
 from offline_synthesis.verify import discrete_loop_matrix, sampled_io
 
 from synthetic_systems import synthetic_model
@@ -184,6 +185,27 @@ def test_evaluate_peak_is_largest_total_p(full, gains, attacks):
     assert evaluate(full, g, attacks, 0.99 * peak, P_COLUMNS, 10.0)[2] is False
 
 
+def test_reductions_against_the_loop_without_feedback(full, gains, attacks):
+    """max / mean |y| of the loop with K against the same loop with K = 0, per attack."""
+    g = gains[0.03]
+    red = reductions(full, g, attacks, 10.0)
+    assert list(red) == ["static", "feedback"]
+    Phi, G = c2d_zoh(full.A, np.hstack([full.B, full.Bd]), g.frame_period_s)
+    Gw = G[:, full.n_inputs:]
+    for atk in attacks:
+        # the open loop, simulated here independently of simulate_loop
+        x, y_off = np.zeros(full.n_states), []
+        for k in range(1000):
+            y_off.append(full.C @ x)
+            x = Phi @ x + Gw @ atk.law(k, k * g.frame_period_s, y_off[-1])
+        y_off = np.abs(np.array(y_off))
+        y_on = np.abs(simulate_loop(full, g, atk, 10.0)[1])
+        mx, me = red[atk.name]
+        assert mx == pytest.approx(100 * (1 - y_on.max() / y_off.max()), rel=1e-9)
+        assert me == pytest.approx(100 * (1 - y_on.mean() / y_off.mean()), rel=1e-9)
+        assert 0 < mx < 100 and 0 < me < 100   # the gain attenuates, and not perfectly
+
+
 def test_format_table_one_line_per_row(full, gains, attacks):
     _, rows = tune(design_from(gains, failing=(0.3,)), full, "mixed", attacks, 1e9, P_COLUMNS,
                    WEIGHTS, duration_s=10.0)
@@ -194,6 +216,11 @@ def test_format_table_one_line_per_row(full, gains, attacks):
         cells = [c.strip() for c in line.strip("|").split("|")]
         assert cells[TABLE_HEAD.index("r_rel")] == f"{row.r_rel:g}"
         assert cells[-1] == ("pass" if row.passed else f"fail: {row.reason}")
+        red = cells[TABLE_HEAD.index("linear-loop reduction max/mean %")]
+        assert red == ("–" if row.gain is None else
+                       f"static {row.reductions['static'][0]:.1f}/{row.reductions['static'][1]:.1f}, "
+                       f"feedback {row.reductions['feedback'][0]:.1f}/"
+                       f"{row.reductions['feedback'][1]:.1f}")
 
 
 def test_row_cells_of_a_failed_design():
