@@ -129,11 +129,41 @@ def test_setpoint_accepted_and_reported_quantized(validate_every):
     run(body())
 
 
+@pytest.mark.parametrize("delay_s", [0.0, 0.2], ids=["at-once", "delayed"])
+def test_meter_report_goes_out_its_delay_after_the_answer_and_the_newest_wins(delay_s):
+    async def body():
+        async with TestCsms() as csms:
+            async with simulator(config(csms.url, meter_report_delay_s=delay_s)):
+                cp = await booted(csms)
+                t0 = time.monotonic()
+                answers = [await cp.setpoint(k, k * 1e5, 0.0) for k in (1, 2, 3)]
+                t3 = time.monotonic()
+                last = await answered(csms, SID, 3)
+                await asyncio.sleep(delay_s + 0.1)               # nothing else comes
+        sent = [(kw, t) for _, s, a, kw, t in csms.log
+                if s == SID and a == "TransactionEvent" and kw["event_type"] == "Updated"]
+        return t0, t3, answers, last, sent
+
+    t0, t3, answers, last, sent = run(body())
+    assert all(a.status == "Accepted" for a in answers)
+    frames = [kw["custom_data"]["frame_seq"] for kw, _ in sent]
+    if delay_s == 0:
+        assert frames == [1, 2, 3]
+    else:
+        assert t3 - t0 < delay_s                # the three answers came within one delay ...
+        assert frames == [3]                    # ... so only the newest report went out,
+        assert sent[0][1] - t0 >= delay_s       # a delay after the first answer
+    assert [kw["seq_no"] for kw, _ in sent] == list(range(1, len(sent) + 1))
+    assert power(last) == pytest.approx((3e5, 0.0))
+
+
 @pytest.mark.parametrize("validate_every", [0, 1], ids=["fast-path", "ocpp-validated-path"])
 def test_malformed_setpoint_is_rejected_not_fatal(validate_every):
     async def body():
         async with TestCsms() as csms:
-            async with simulator(config(csms.url, validate_every=validate_every)) as sim:
+            # every set-point's own report (none replaced by the next answer's)
+            cfg = config(csms.url, validate_every=validate_every, meter_report_delay_s=0)
+            async with simulator(cfg) as sim:
                 cp = await booted(csms)
                 await cp.setpoint(4, 2e5, 0.0)          # the first of its kind is validated
                 payload = {"evseId": 0, "chargingProfile": {"id": 1},
@@ -201,7 +231,8 @@ def test_uncertainty_within_bounds(per_frame):
 def test_rejected_by_reject_every_and_by_limit_keeps_previous():
     async def body():
         async with TestCsms() as csms:
-            cfg = config(csms.url, stations=[station(limit_w=1e6, limit_var=5e5, reject_every=3)])
+            cfg = config(csms.url, stations=[station(limit_w=1e6, limit_var=5e5, reject_every=3)],
+                         meter_report_delay_s=0)        # every set-point's own report
             async with simulator(cfg) as sim:
                 cp = await booted(csms)
                 r = [await cp.setpoint(1, 1e5, 1e4), await cp.setpoint(2, 2e5, 2e4),
@@ -423,6 +454,9 @@ BAD_CONFIGS = {
     "missing-cert": ("PKI3", "not found"),
     "bad-uncertainty": ({"url": "ws://127.0.0.1:1", "security_profile": 1, "uncertainty": 1.5,
                          "stations": [station()]}, "uncertainty"),
+    "negative-report-delay": ({"url": "ws://127.0.0.1:1", "security_profile": 1,
+                               "meter_report_delay_s": -0.1, "stations": [station()]},
+                              "meter_report_delay_s"),
     "duplicate-id": ({"url": "ws://127.0.0.1:1", "security_profile": 1,
                       "stations": [station(), station(index=1)]}, "duplicate"),
     "unknown-field": ({"url": "ws://127.0.0.1:1", "security_profile": 1, "validty_s": 1,

@@ -137,7 +137,8 @@ def prepare(sc, run_dir: Path, cms: dict, *, python: str = sys.executable) -> li
             "uncertainty_per_frame": bool(cms.get("uncertainty_per_frame", True)),
             "seed": int(cms.get("seed", 0)), "validity_s": 0.5, "expiry_ramp_s": 0.5,
             "reconnect_initial_s": 0.05, "reconnect_max_s": 2.0, "max_refusals": 3,
-            "validate_every": sc["ocpp.validate_every"]}
+            "validate_every": sc["ocpp.validate_every"],
+            "meter_report_delay_s": sc["ocpp.meter_report_delay_s"]}
     specs = []
     n_proc = min(sc["ocpp.processes"], len(stations))
     for k in range(n_proc):

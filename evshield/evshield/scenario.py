@@ -305,6 +305,9 @@ FIELDS: tuple[Field, ...] = (
           "websocket: a round waits this long for its stations' reports, wall s"),
     Field("ocpp.validate_every", 0, _int(0, 1000000),
           "websocket: schema-validate the first message of each kind and every n-th after it"),
+    Field("ocpp.meter_report_delay_s", 0.005, _num(0.0, 1.0),
+          "websocket: a station's meter-value report goes out this long after its set-point's "
+          "answer (a newer answer replaces it), wall s"),
     Field("ocpp.station_faults", [], _station_faults,
           "websocket: per-station faults: reject_every, disconnect_after + offline_s, credential"),
     Field("faults.nan_frame_s", None, _num(0.0, allow_none=True), "PMU frame at this time is NaN"),
