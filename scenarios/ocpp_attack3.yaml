@@ -40,6 +40,7 @@ ocpp:
   transport: websocket
   security_profile: 2       # 1 plain ws (loopback only), 2 TLS + Basic auth, 3 mutual TLS
   stations_per_bus: 1
+  processes: 2              # station processes (one per core here: steadier round trips)
   answer_timeout_s: 0.25    # a round waits this long for its stations' reports (wall s)
 
 nodes:

@@ -252,18 +252,45 @@ def delay_case_list() -> list[Case]:
                              "type": "gaussian", "mean_ms": 5.0, "std_ms": 2.5, "max_ms": 10.0,
                              "per": "channel"}}), "d_nomit",
                          "max 0.026 (98.4 %), mean 0.013 Hz (98.8 %)" if ctl == "mixed" else ""))
-    for mode, what in (("lockstep", "lock-step"), ("realtime", "realtime, frames every 10 ms")):
-        rows.append(Case(OCPP_ROWS[mode], "delays",
+    # over the link in realtime: the linear plant (beside the link on this 2-core machine ANDES
+    # misses every 10 and 20 ms deadline), at 10 ms frames and at 20 ms, the link's fastest
+    # sustained cadence (bench/bench_ocpp_link.py), with a gain designed for 20 ms frames; each
+    # beside the same realtime run without the network and the unmitigated run
+    # (the observer runs without mitigation too, on the gain file of the frames)
+    for sfx, frames in (("", {}), ("_20ms", {"plant": {"frame_period_s": SLOW_FRAME_S},
+                                             "controller": {"gain_file": SLOW_GAIN}})):
+        lin = _merge({"plant": {"type": "linear"}}, frames)
+        rt = {"ros": {"mode": "realtime"}}
+        what = "frames every 20 ms (50 rounds/s)" if sfx else "frames every 10 ms"
+        rows.append(Case(f"d_lin_nomit{sfx}", "delays",
+                         f"attack 3, no mitigation, linear plant, {what}",
+                         _merge(_attack(3), _ctl(None), lin)))
+        rows.append(Case(f"d_lin_mixed_rt{sfx}", "delays",
+                         f"attack 3, robust mixed, no network, linear plant, realtime, {what}",
+                         _merge(_attack(3), _ctl("mixed"), lin, rt), f"d_lin_nomit{sfx}"))
+    # each link row is its no-network row (plant, frames, mode, gain) over the link
+    by_key = {r.key: r for r in rows}
+    for key, (what, ref) in OCPP_ROWS.items():
+        rows.append(Case(key, "delays",
                          f"attack 3, robust mixed, real OCPP 2.1 link ({OCPP_LINK_LABEL}), {what}",
-                         _merge(_attack(3), _ctl("mixed"), {"ros": {"mode": mode},
-                                                            "ocpp": dict(OCPP_LINK)}), "d_nomit"))
+                         _merge(by_key[ref].values, {"ocpp": dict(OCPP_LINK)}),
+                         by_key[ref].baseline))
     return rows
 
 
-#: The real-link rows of the delay study: WebSocket + TLS with Basic auth, one station per bus.
-OCPP_LINK = {"transport": "websocket", "security_profile": 2, "stations_per_bus": 1}
+#: The real-link rows of the delay study: WebSocket + TLS with Basic auth, one station per bus,
+#: the stations in two processes (one per core).
+OCPP_LINK = {"transport": "websocket", "security_profile": 2, "stations_per_bus": 1,
+             "processes": 2}
 OCPP_LINK_LABEL = "WebSocket + TLS, security profile 2, 19 stations, measured delay"
-OCPP_ROWS = {"lockstep": "d_mixed_ocpp", "realtime": "d_mixed_ocpp_rt"}
+#: Frame period of the link's fastest sustained cadence, s, and the gain designed for it.
+SLOW_FRAME_S = 0.02
+SLOW_GAIN = "package://offline_synthesis/gains/mixed_robust_20ms"
+#: Link rows: key -> (label, the no-network row it is judged against and runs as, over the link).
+OCPP_ROWS = {"d_mixed_ocpp": ("lock-step", "d_mixed_0ms"),
+             "d_mixed_ocpp_rt": ("realtime, linear plant, frames every 10 ms", "d_lin_mixed_rt"),
+             "d_mixed_ocpp_rt20": ("realtime, linear plant, frames every 20 ms (50 rounds/s)",
+                                   "d_lin_mixed_rt_20ms")}
 
 
 #: The ``--quick`` subset of the delay study: the mixed controller at 0 and 10 ms.
@@ -286,23 +313,28 @@ def delay_table_markdown(results: list[CaseResult]) -> str:
                                 "eliminated (max / mean)")
         lines.append(f"| robust {ctl} | " + " | ".join(cells) + f" | {gs} |")
     out = "\n".join(lines) + "\n\nOurs (paper's Table 4 in brackets), max |Δf| in Hz, nonlinear plant.\n"
-    ref = m.get("d_mixed_0ms")
-    link_rows = [(mode, m.get(key)) for mode, key in OCPP_ROWS.items() if m.get(key)]
+    link_rows = [(key, m[key]) for key in OCPP_ROWS if m.get(key)]
     if link_rows:
         out += ("\nOver a real OCPP 2.1 link (" + OCPP_LINK_LABEL + "; attack 3, robust mixed):\n\n"
-                "| run | max \\|Δf\\| Hz | vs no network, 0 ms | link delay p50 / p99 / max ms | "
-                "reports missing |\n|---|---|---|---|---|\n")
-        for mode, v in link_rows:
+                "| run | max \\|Δf\\| Hz | vs no network, 0 ms delay | vs no network, Gaussian "
+                "0-10 ms delay | link delay p50 / p99 / max ms | reports missing |\n"
+                "|---|---|---|---|---|---|\n")
+
+        def vs(mx, ref):
+            r = m.get(ref)
+            return "-" if not r else (f"{100 * (mx / r['overall']['max_abs_dev_hz'] - 1):+.1f} % "
+                                      f"({_fmt(r['overall']['max_abs_dev_hz'])})")
+        for key, v in link_rows:
+            what, ref = OCPP_ROWS[key]
             d = (v.get("ocpp_link") or {}).get("delay_ms") or {}
             lc = (v.get("ocpp_link") or {}).get("link_counters") or {}
             mx = v["overall"]["max_abs_dev_hz"]
-            vs = (f"{100 * (mx / ref['overall']['max_abs_dev_hz'] - 1):+.1f} % "
-                  f"({_fmt(ref['overall']['max_abs_dev_hz'])})") if ref else "-"
             delay = " / ".join("-" if d.get(k) is None else f"{d[k]:.1f}"
                                for k in ("rtt_p50_ms", "rtt_p99_ms", "rtt_max_ms"))
             miss = lc.get("missing_reports")
             total = (lc.get("reports") or 0) + (miss or 0)
-            out += (f"| {mode} | {_fmt(mx)} | {vs} | {delay} | "
+            gauss = vs(mx, "d_mixed_gauss") if ref == "d_mixed_0ms" else "-"
+            out += (f"| {what} | {_fmt(mx)} | {vs(mx, ref)} | {gauss} | {delay} | "
                     f"{'-' if miss is None else f'{miss} of {total}'} |\n")
     return out
 

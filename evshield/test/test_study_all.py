@@ -132,3 +132,33 @@ def test_study_cases_selects_the_rows_of_the_grid_it_is_given():
         "se_cs4_mixed_a3", "se_cs2_a3"}                            # with its baseline
     with pytest.raises(ValueError, match="unknown rows"):
         select_rows("cases", "new_england", False, ["se_cs2_a1"])
+
+
+def test_link_rows_are_judged_against_their_own_no_network_rows():
+    """Each OCPP link row beside the no-network row it runs as (the 10 ms lock-step row also
+    beside the Gaussian-delay row, the paper's deployment condition)."""
+    res = [fake("d_mixed_0ms", 0.0015), fake("d_mixed_gauss", 0.0020, 99.0),
+           fake("d_lin_mixed_rt_20ms", 0.004)]
+    for key, mx in (("d_mixed_ocpp", 0.0018), ("d_mixed_ocpp_rt20", 0.005)):
+        r = fake(key, mx)
+        r.metrics["ocpp_link"] = {"delay_ms": {"rtt_p50_ms": 3.9, "rtt_p99_ms": 9.1, "rtt_max_ms": 17.0},
+                                  "link_counters": {"reports": 57000, "missing_reports": 19}}
+        res.append(r)
+    lines = st.delay_table_markdown(res).splitlines()
+    lock = next(line for line in lines if line.startswith("| lock-step |"))
+    assert "| 0.0018 | +20.0 % (0.0015) | -10.0 % (0.0020) | 3.9 / 9.1 / 17.0 | 19 of 57019 |" in lock
+    rt20 = next(line for line in lines if "frames every 20 ms" in line)
+    assert "| 0.0050 | +25.0 % (0.0040) | - |" in rt20
+    assert not any("frames every 10 ms" in line for line in lines)       # not run
+    rows = {r.key: r for r in st.delay_case_list()}
+    for key, (_, ref) in st.OCPP_ROWS.items():     # the no-network row, over the link
+        link, own = rows[key].values, rows[ref].values
+        assert link["ocpp"] == st.OCPP_LINK and "ocpp" not in own
+        assert {k: v for k, v in link.items() if k != "ocpp"} == own
+        assert rows[key].baseline == rows[ref].baseline
+    for key in ("d_lin_nomit_20ms", "d_lin_mixed_rt_20ms"):
+        v = rows[key].values
+        assert v["plant"] == {"type": "linear", "frame_period_s": st.SLOW_FRAME_S}
+        assert v["controller"]["gain_file"] == st.SLOW_GAIN     # the observer's too, unmitigated
+    assert rows["d_lin_mixed_rt_20ms"].baseline == "d_lin_nomit_20ms"
+    assert rows["d_lin_mixed_rt"].values["ros"]["mode"] == "realtime"
