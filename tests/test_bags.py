@@ -13,7 +13,7 @@ import pytest
 import yaml
 from itest_support import REPO, Bag, explain, replay_and_listen, subprocess_env
 
-from evshield.recorder_core import storage_info
+from evshield.recorder_core import bag_custom_data, storage_info
 from evshield_base import contract
 
 BAGS = REPO / "bags"
@@ -86,6 +86,13 @@ def test_rerun_of_the_default_scenario_matches_its_reference_bag(tmp_path, domai
     assert diff <= TOLERANCE_HZ, f"PMU frequencies differ from bags/default by up to {diff:.3g} Hz"
     ref_max = np.abs(f_ref - contract.NOMINAL_FREQ_HZ).max()
     assert abs(np.abs(f - contract.NOMINAL_FREQ_HZ).max() - ref_max) <= TOLERANCE_HZ
+    # the bag keeps the grid case it was recorded on, and takes gain files for that case only
+    case = bag_custom_data(run_dir / "bag").get("case_hash")
+    assert case == json.loads(GAIN.with_suffix(".json").read_text())["case_hash"]
+    other = GAIN.with_name("mixed_robust_static_exciters")
+    ev = evshield("replay", str(run_dir / "bag"), "--evaluate", str(other))
+    assert ev.returncode == 2 and len(ev.stderr.strip().splitlines()) == 1, ev.stderr
+    assert f"not the case in use '{case}'" in ev.stderr
 
 
 def test_the_readme_figures_are_the_bags():

@@ -93,6 +93,7 @@ class RecorderNode(Node):
         self.declare_parameter("diag_period_s", 1.0)     # wall time between /diagnostics, s
         self.declare_parameter("faults", "")               # the run's injected faults (JSON), kept
         self.declare_parameter("faults_seed", 0)           # in the bag's metadata
+        self.declare_parameter("case_hash", "")            # the grid case of the run, kept too
         self.add_on_set_parameters_callback(self.on_set_parameters_callback)
 
         gp = self.get_parameter
@@ -105,7 +106,8 @@ class RecorderNode(Node):
             compression=gp("compression").value,
             custom={"recorder": NODE_NAME, **({"faults": gp("faults").value,
                                               "faults_seed": str(gp("faults_seed").value)}
-                                             if gp("faults").value else {})})
+                                             if gp("faults").value else {}),
+                    **({"case_hash": gp("case_hash").value} if gp("case_hash").value else {})})
         self.subs = {}
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         self.create_timer(float(gp("diag_period_s").value), self.diag_callback,

@@ -130,6 +130,18 @@ def write_metadata(bag_dir: Path, meta: dict) -> None:
     os.replace(tmp, bag_dir / "metadata.yaml")
 
 
+def bag_custom_data(bag_dir: str | Path) -> dict:
+    """The ``custom_data`` of a bag's ``metadata.yaml`` (``{}`` without one, or without it)."""
+    path = Path(bag_dir) / "metadata.yaml"
+    try:
+        meta = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    info = meta.get("rosbag2_bagfile_information") if isinstance(meta, dict) else None
+    custom = info.get("custom_data") if isinstance(info, dict) else None
+    return dict(custom) if isinstance(custom, dict) else {}
+
+
 class BagWriter:
     """Write raw CDR messages to a rosbag2/MCAP bag that survives being killed.
 

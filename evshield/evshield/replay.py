@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from evshield_base import contract
-from .recorder_core import iter_raw
+from .recorder_core import bag_custom_data, iter_raw
 
 #: topics not replayed by default (each run's own housekeeping)
 DEFAULT_EXCLUDE = ("/rosout", "/parameter_events", contract.RUN_CONTROL.name)
@@ -259,14 +259,17 @@ def _defender_params(bag_dir: Path) -> dict:
     return {}
 
 
-def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: dict | None = None):
-    """The observer and defender cores for ``gain_file``, configured like the nodes build them."""
+def build_cores(gain_file: str | Path, frame_period_s: float, defender_params: dict | None = None,
+                expected_case_hash: str | None = None):
+    """The observer and defender cores for ``gain_file``, configured like the nodes build them
+    (``expected_case_hash``: the gain file must be for that case, else a one-line
+    :class:`offline_synthesis.errors.GainFileError`)."""
     from defender_node.core import Defender, DefenderConfig
     from observer_node.core import ObserverMatrices, StateObserver
     from offline_synthesis.gainfile import load_gain_file
 
     dp = dict(defender_params or {})
-    g = load_gain_file(gain_file)
+    g = load_gain_file(gain_file, expected_case_hash)
     if abs(g.frame_period_s - frame_period_s) > 1e-9:
         raise ReplayError(f"gain file is for frames of {g.frame_period_s} s, the bag's frames "
                           f"are {frame_period_s} s apart")
@@ -323,7 +326,9 @@ def evaluate(bag_dir: str | Path, gain_file: str | Path, *, observer_input: str 
     seqs = sorted(frames)
     period = (frames[seqs[1]].stamp_ns - frames[seqs[0]].stamp_ns) / (seqs[1] - seqs[0]) / 1e9
     dp = defender_params if defender_params is not None else _defender_params(bag_dir)
-    obs, dfd, g = build_cores(gain_file, round(period, 9), dp)
+    # a bag recorded on a grid case (its metadata's case_hash) takes gain files for that case only
+    case = bag_custom_data(bag_dir).get("case_hash") or None
+    obs, dfd, g = build_cores(gain_file, round(period, 9), dp, case)
     n_gen = frames[seqs[0]].f_hz.size
     new: dict[int, object] = {}
     for i, seq in enumerate(seqs):

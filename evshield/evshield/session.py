@@ -105,13 +105,14 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     observer = {"gain_file": gain, "frame_period_s": period}
     defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"],
                 **faults}
-    if (sc["plant.type"] == "andes" and defender_enabled and sc["controller.enabled"]
-            and sc["controller.case_check"]):
-        # the gain must be for the case in use: the observer refuses another one
+    case_hash = ""
+    if sc["plant.type"] == "andes":
         from offline_synthesis.grid import DEFAULT_CASE, case_digest
         case = sc.resolve("plant.case") if sc["plant.case"] else Path(str(DEFAULT_CASE))
-        observer["expected_case_hash"] = defender["expected_case_hash"] = case_digest(
-            case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
+        case_hash = case_digest(case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
+    if case_hash and defender_enabled and sc["controller.enabled"] and sc["controller.case_check"]:
+        # the gain must be for the case in use: the observer refuses another one
+        observer["expected_case_hash"] = defender["expected_case_hash"] = case_hash
     defender["threshold_hz"] = sc["controller.threshold_hz"]
     defender["always_engaged"] = sc["controller.always_engaged"]
     if not (defender_enabled and sc["controller.enabled"]):
@@ -139,7 +140,9 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         cap = fleet_capacity_mw(sc["ev.time_of_day_h"], sc["ev.include_private"], sc["uncertainty.seed"])
         for p in (defender, cms):
             p["ev_capacity_mw"] = p["ev_capacity_mvar"] = cap
-    recorder = {"output": str(bag_dir), **(faults if sc.faults else {})}
+    # the bag keeps its case: replay --evaluate refuses a gain file for another one
+    recorder = {"output": str(bag_dir), **(faults if sc.faults else {}),
+                **({"case_hash": case_hash} if case_hash else {})}
     out = {"grid_sim": grid, "observer": observer, "defender": defender,
            "cms_ocpp_bridge": cms, "attacker": attacker, "recorder": recorder}
     for role in out:

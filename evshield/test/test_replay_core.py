@@ -48,13 +48,14 @@ def js(seq, ns, values, names, effort):
                                   velocity=np.zeros(0), effort=np.asarray(effort, float)), JS)
 
 
-def make_bag(path, gain, n=300):
-    """Frames with a disturbance at frame 100, and the commands gain ``gain`` gives for them."""
+def make_bag(path, gain, n=300, case_hash=None):
+    """Frames with a disturbance at frame 100, and the commands gain ``gain`` gives for them
+    (``case_hash``: the grid case in the bag's metadata, as the recorder keeps it)."""
     obs, dfd, _ = build_cores(gain, 0.01, {})
     gens = [f"G{i}" for i in range(30, 30 + N_GEN)]
     t = np.arange(n)
     dev = np.where(t >= 100, 0.08 * np.exp(-(t - 100) / 80.0), 0.0)[:, None] * np.linspace(0.8, 1.2, N_GEN)
-    w = BagWriter(path)
+    w = BagWriter(path, custom={"case_hash": case_hash} if case_hash else None)
     w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
     w.add_topic(contract.PMU.name, JS)
     w.add_topic(contract.EV_COMMAND.name, JS)
@@ -120,3 +121,17 @@ def test_timeline_needs_a_clock(tmp_path):
     w.close()
     with pytest.raises(ReplayError, match="no /clock"):
         timeline(tmp_path / "bag")
+
+
+def test_a_bag_takes_gain_files_of_its_own_case_only(tmp_path, gain_files):
+    """The recorder keeps the run's case hash; --evaluate refuses a gain file for another case
+    with the gain file loader's one line, and takes one for the same case."""
+    from offline_synthesis.errors import GainFileError
+
+    a, _ = gain_files                       # made for case "synthetic"
+    make_bag(tmp_path / "other", a, n=50, case_hash="cfabe97bb195")
+    with pytest.raises(GainFileError, match=r"gain file a: made for case 'synthetic', not the "
+                                            r"case in use 'cfabe97bb195'"):
+        evaluate(tmp_path / "other", a, defender_params={})
+    make_bag(tmp_path / "own", a, n=50, case_hash="synthetic")
+    assert evaluate(tmp_path / "own", a, defender_params={}).frames == 50
