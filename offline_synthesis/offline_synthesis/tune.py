@@ -11,7 +11,7 @@ to 10 ms command delay) and then judged on what the control room needs:
 
 Each row also shows, for information, how much the gain reduces each attack's max and mean
 |Δf| on that linear loop (:func:`reductions`): the figures the case studies judge, which on
-the IEEE-39 cases the nonlinear runs reproduce to a few tenths of a percent.
+the IEEE-39 cases the nonlinear runs reproduce to about half a percent.
 
 Among the candidates that pass, the one with the smallest verified closed-loop
 ``||w -> y||_inf`` of the sampled full loop (relative to the open loop) wins.
