@@ -1,5 +1,6 @@
-"""`evshield study cases|delays --quick`: the study runners end to end (cases on the nonlinear
-plant, delays on the linear one)."""
+"""`evshield study cases|delays --quick`: the study runners end to end, on the full-order linear
+plant (these test the study machinery; the nonlinear plant's runs are tested in
+test_attacks_nonlinear.py, test_dynamic_attack_loop.py and, against a reference bag, test_bags.py)."""
 
 import json
 import os
@@ -37,7 +38,7 @@ def run_quick_study(which: str, tmp_path, domain_id, expect_cached: bool = False
 
 
 def test_quick_case_study_report(tmp_path, domain_id):
-    out = run_quick_study("cases", tmp_path, domain_id)
+    out = run_quick_study("cases", tmp_path, domain_id, plant="linear")
     report = (out / "REPORT.md").read_text()
     for key in ("cs2_a1", "cs4_mixed_a1", "cs2_a3", "cs4_mixed_a3"):
         assert (out / key / "frequencies.png").stat().st_size > 10_000
@@ -61,7 +62,7 @@ def test_quick_case_study_report(tmp_path, domain_id):
 
 
 def test_quick_delay_study_report(tmp_path, domain_id):
-    # the delay's way through the graph, on the linear plant (the case study above is on ANDES)
+    # the delay's way through the graph
     out = run_quick_study("delays", tmp_path, domain_id, plant="linear")
     report = (out / "REPORT.md").read_text()
     assert "| robust mixed |" in report and "(0.13)" in report   # our figure beside Table 4
