@@ -1,7 +1,7 @@
 """`evshield study all --quick`: one row of every family of the paper's studies, the report and
 its figures, then the same command again, which reuses every finished run.  It tests the
 study's machinery (rows, parameters reaching the nodes, report, cache), so its rows run on the
-full-order linear plant; `test_study_quick.py` runs the case and delay studies on ANDES."""
+full-order linear plant, as `test_study_quick.py` runs the case and delay studies."""
 
 import json
 import re

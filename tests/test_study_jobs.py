@@ -192,7 +192,7 @@ def test_the_client_books_baselines_shared_runs_and_the_cache(tmp_path, monkeypa
              st.Case("a1", "X", "attack 1", a1), st.Case("a3", "X", "attack 3", a3),
              st.Case("a1_again", "X", "attack 1 again", a1)]
     fan = sj.Fanout(jobs=2, domain_base=33)
-    res = st.run_cases(cases, tmp_path / "out", base, 0.0, progress=False, fanout=fan)
+    res = st.run_cases(cases, tmp_path / "out", base, {}, progress=False, fanout=fan)
     assert [r.case.key for r in res] == ["mit", "a1", "a3", "a1_again"]
     assert all(r.metrics is not None for r in res)
     # the two baselines side by side in domains 33 and 34, the mitigated row after its baseline
@@ -202,7 +202,7 @@ def test_the_client_books_baselines_shared_runs_and_the_cache(tmp_path, monkeypa
     assert res[3].run_dir == res[1].run_dir
     # every row that ran is stamped for the cache: a second study runs nothing
     calls.clear()
-    res2 = st.run_cases(cases, tmp_path / "out", base, 0.0, progress=False, fanout=fan)
+    res2 = st.run_cases(cases, tmp_path / "out", base, {}, progress=False, fanout=fan)
     assert calls == [] and [r.metrics for r in res2] == [r.metrics for r in res]
 
 

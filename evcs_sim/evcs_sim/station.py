@@ -695,8 +695,7 @@ class StationChargePoint(ChargePoint):
         """After ``delay_s``: the newest waiting report."""
         await asyncio.sleep(delay_s)
         payload, self._report_due = self._report_due, None
-        if payload is not None:
-            await self._send_report(payload)
+        await self._send_report(payload)
 
     def spawn(self, coro) -> None:
         """Run ``coro`` as a task of this connection (cancelled when the connection ends)."""

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from evshield_base import contract
+from evshield_base.contract import TRIP_BAND_HZ
 
 
 class MetricsError(ValueError):
@@ -242,10 +243,6 @@ def ev_impact(t_s, p_mw, capacity_mw, rate_kw: float, t_end_s: float,
     cost = {kw: math.ceil(total / kw * 3600.0 - 1e-9) * price / 3600.0 for kw, price in tariffs.items()}
     return EvImpact(evs, engaged_s, dis, chg, lost, missed, total / kwh_per_mile, cost,
                     {kw: c * evs for kw, c in cost.items()})
-
-
-#: The paper's trip band (``evshield_base.contract.TRIP_BAND_HZ``), Hz.
-TRIP_BAND_HZ = contract.TRIP_BAND_HZ
 
 
 def band_exit_s(t_s, f_hz, band_hz: tuple[float, float] = TRIP_BAND_HZ) -> float | None:

@@ -498,8 +498,6 @@ def wait_for_recorder(graph: "RunGraph", group: ProcessGroup, timeout_s: float) 
     run status), so a recorder lagging behind a loaded machine is not stopped before the
     last frames reach it.  False if it has not caught up within ``timeout_s`` wall s, or
     there is nothing to wait for (no recorder running, no count)."""
-    import time
-
     published = graph.counters.get("pmu_published", "")
     rec = next((n for n in group if n.name == "recorder"), None)
     if not published.isdigit() or rec is None:

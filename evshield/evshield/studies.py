@@ -453,13 +453,13 @@ def run_stamp(sc: scn.Scenario) -> str:
     return json.dumps({"scenario": nested, "files": files}, sort_keys=True, default=str)
 
 
-def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: "float | dict[str, float]",
+def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: dict[str, float],
               progress: bool = True, duration_s: float | None = None,
               fanout: "Fanout | None" = None) -> list[CaseResult]:
     """Run every case (baselines first) and write its metrics JSON and PNG.
 
-    ``switching_hz``: the switching attack's frequency, Hz, or one per grid
-    (``{Case.grid: Hz}``, each grid's own reconnaissance).
+    ``switching_hz``: the switching attack's frequency per grid, Hz (``{Case.grid: Hz}``,
+    :func:`switching_frequencies`).
 
     A row that fails is reported with its error; the others go on.  A row
     whose run folder already holds a finished run of the same :func:`run_stamp`
@@ -525,8 +525,7 @@ def run_cases(cases: list[Case], out_dir: Path, base: dict, switching_hz: "float
             if duration_s is not None:
                 values["duration_s"] = duration_s
             if values["attack"]["type"] == "switching":
-                values["attack"]["freq_hz"] = (switching_hz.get(case.grid, 0.0)
-                                               if isinstance(switching_hz, dict) else switching_hz)
+                values["attack"]["freq_hz"] = switching_hz.get(case.grid, 0.0)
             scenarios[case.key] = values
             try:
                 stamps[case.key] = run_stamp(scn.from_dict(values, base_dir=out_dir))
