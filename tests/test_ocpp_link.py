@@ -35,7 +35,8 @@ class Link:
 
     def __init__(self, tmp_path, boot=True, **ocpp):
         self.sc = scn.from_dict({"ocpp": {"transport": "websocket", **ocpp}})
-        self.cms = {"ev_fleet_mw": contract.EV_FLEET_MW}
+        self.cms = {"ev_buses": list(contract.EV_BUSES),
+                    "ev_capacity_mw": [float(c) for c in contract.default_ev_capacity_mw()]}
         specs = ocpp_link.prepare(self.sc, tmp_path, self.cms)
         per_bus = self.sc["ocpp.stations_per_bus"]
         self.ids = station_ids(contract.EV_BUSES, per_bus)

@@ -16,8 +16,9 @@ def progress(msg: str) -> None:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("model", help="linearize the 39-bus grid; print modes and Hankel singular values")
-    p.add_argument("--case", default=None, help="ANDES case file (default: the project's case)")
+    p = sub.add_parser("model", help="linearize a grid; print modes and Hankel singular values")
+    p.add_argument("--case", default=None, help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
+                        "or an ANDES case file of the New England grid (default: new_england)")
     p.add_argument("--order", type=int, default=30, help="order of the balanced truncation reported")
     p.add_argument("--save", default=None, metavar="PATH",
                    help="write the full-order LinearModel (with PSS) to PATH (.npz)")
@@ -64,7 +65,7 @@ def main(args) -> int:
     squared = energy_share(hsv, orders, squared=True)
     print(f"\n## Hankel singular values (inputs: {model.n_inputs} EV + {model.Bd.shape[1]} attack "
           f"channels, outputs: {model.n_outputs} generator frequencies)\n")
-    print("| order | share kept, sum of HSV | share kept, sum of HSV² | paper Table 1 |")
+    print("| order | share kept, sum of HSV | share kept, sum of HSV² | paper Table 1 (New England) |")
     print("|---|---|---|---|")
     for r, a, b in zip(orders, plain, squared):
         print(f"| {r} | {100 * a:.2f} % | {100 * b:.2f} % | {PAPER_TABLE1[r]:.2f} % |")

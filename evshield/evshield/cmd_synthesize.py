@@ -64,29 +64,33 @@ def add_parser(sub) -> None:
     p.add_argument("--weights", default=None, metavar="LIST",
                    help="comma-separated r_rel values for --tune (default 0.1,0.05,0.03,0.025,0.02,"
                         "0.015,0.01)")
-    p.add_argument("--case", default=None, help="ANDES case file (default: the project's case)")
+    p.add_argument("--case", default=None, help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
+                        "or an ANDES case file of the New England grid (default: new_england)")
     p.add_argument("--out", required=True, metavar="PATH",
                    help="gain file stem (writes PATH.npz and PATH.json); with --all-robust: a folder")
     p.set_defaults(func=main)
 
 
-def paper_attacks(full, frame_period_s: float):
-    """The paper's four 800 MW attacks as :class:`offline_synthesis.tune.LinearAttack` laws
-    on the full linear model (attacks 3 and 4: the attacker_node frequency-feedback designs),
-    and the attack-3 gain on ``full.Bd`` (MW/Hz) for the attack-gain margin.  An attack
-    whose design fails on this grid (SynthesisError) is left out, with a progress line."""
+def paper_attacks(full, frame_period_s: float, case=None):
+    """The paper's four attacks on the grid ``case`` (a :class:`CaseSpec`, default New
+    England: 800 MW) as :class:`offline_synthesis.tune.LinearAttack` laws on the full linear
+    model (attacks 3 and 4: the attacker_node frequency-feedback designs), and the attack-3
+    gain on ``full.Bd`` (MW/Hz) for the attack-gain margin.  An attack whose design fails on
+    this grid (SynthesisError) is left out, with a progress line."""
     from attacker_node.core import attacker_model
     from attacker_node.dynamic import design_frequency_feedback_attack
     from offline_synthesis.errors import SynthesisError
     from offline_synthesis.modes import EM_BAND_HZ
     from offline_synthesis.tune import LinearAttack
 
-    from .studies import ATTACK4_BUSES, ATTACK4_LOADS_MW, ATTACK4_MW, ATTACKS
+    from offline_synthesis.case_spec import resolve_case
 
+    case = resolve_case(case)
     start_k = int(round(5.0 / frame_period_s))
     kick_k = int(round(0.1 / frame_period_s))
-    buses = ATTACKS[1]["buses"]
-    share = np.full(len(buses), 800.0 / len(buses))
+    buses = list(case.attack_buses)
+    share = np.full(len(buses), case.attack_mw / len(buses))
+    loads4 = np.array([case.loads_mw[b] for b in case.attack4_buses])
     # the switching attack's frequency: the undefended grid's resonance in the EM band (what
     # the attacker's chirp reconnaissance finds)
     f_grid = np.linspace(max(EM_BAND_HZ[0], 0.2), EM_BAND_HZ[1], 721)
@@ -114,8 +118,7 @@ def paper_attacks(full, frame_period_s: float):
            LinearAttack(f"attack 2 (switching {f_sw:.3f} Hz)", full.Bd, switching)]
     directions = {}
     for n, bus_set, limit in ((3, buses, share),
-                              (4, ATTACK4_BUSES,
-                               ATTACK4_MW * np.asarray(ATTACK4_LOADS_MW) / sum(ATTACK4_LOADS_MW))):
+                              (4, list(case.attack4_buses), case.attack4_mw * loads4 / loads4.sum())):
         own = attacker_model(full, bus_set)
         try:
             att = design_frequency_feedback_attack(own, lambda_att=ATTACK_LAMBDA[n],
@@ -136,8 +139,6 @@ def main(args) -> int:
     from offline_synthesis.lmi import SynthesisOptions
     from offline_synthesis.pipeline import design_controller
     from offline_synthesis.tune import DEFAULT_WEIGHTS, format_table, tune
-
-    from evshield_base.contract import EV_FLEET_MW
 
     if args.order < 1:
         raise ValueError(f"--order must be positive, got {args.order}")
@@ -170,7 +171,7 @@ def main(args) -> int:
         raise ValueError("--design both needs --tune")
     progress("loading the ANDES case and linearizing")
     grid, model = linearized(args.case)
-    attacks, directions = paper_attacks(model, args.frame_period_s)
+    attacks, directions = paper_attacks(model, args.frame_period_s, grid.spec)
 
     for controller, robust, stem in jobs:
         label = f"{controller}{' robust' if robust else ''}"
@@ -199,7 +200,7 @@ def main(args) -> int:
             designs = {(k if len(q_ds) == 1 else f"{k}, q_d {q:g}"): make(k, q)
                        for k in kinds for q in q_ds}
             best, rows = tune(designs, model, controller, attacks,
-                              float(EV_FLEET_MW), np.arange(0, model.n_inputs, 2), weights,
+                              grid.spec.fleet_mw, np.arange(0, model.n_inputs, 2), weights,
                               progress=lambda msg, label=label: progress(f"{label}: {msg}"))
             print(f"## {label}: effort-weight trade-off\n")
             print(format_table(rows))

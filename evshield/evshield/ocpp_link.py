@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from evshield_base import contract
 
 from .launcher import NodeSpec
 
@@ -60,7 +59,7 @@ def check_pki(sc):
         return pki
     need = [pki.ca_file, pki.server_cert, pki.server_key]
     if profile == 3:
-        need += [p for sid in station_ids(contract.EV_BUSES, sc["ocpp.stations_per_bus"])
+        need += [p for sid in station_ids(sc.case.ev_buses, sc["ocpp.stations_per_bus"])
                  for p in (pki.station_cert(sid), pki.station_key(sid))]
     if profile == 2:
         need.append(pki.passwords_file)
@@ -84,7 +83,8 @@ def prepare(sc, run_dir: Path, cms: dict, *, python: str = sys.executable) -> li
 
     per_bus = sc["ocpp.stations_per_bus"]
     profile = sc["ocpp.security_profile"]
-    ids = station_ids(contract.EV_BUSES, per_bus)
+    ev_buses = cms["ev_buses"]
+    ids = station_ids(ev_buses, per_bus)
     faults = {f["station"]: f for f in sc["ocpp.station_faults"]}
     cred = {sid: f["credential"] for sid, f in faults.items() if "credential" in f}
     run_dir = Path(run_dir)
@@ -107,14 +107,13 @@ def prepare(sc, run_dir: Path, cms: dict, *, python: str = sys.executable) -> li
                validate_every=sc["ocpp.validate_every"],
                link_stats_file=str((run_dir / "link.json").resolve()),
                stations_timeout_s=min(60.0, sc["ros.startup_timeout_s"]))
-    cap_p = np.asarray(cms.get("ev_capacity_mw") or
-                       contract.default_ev_capacity_mw(contract.EV_BUSES, cms["ev_fleet_mw"]), float)
+    cap_p = np.asarray(cms["ev_capacity_mw"], float)
     cap_q = np.asarray(cms.get("ev_capacity_mvar") or cap_p, float)
     stations = []
     for i, sid in enumerate(ids):
         b = i // per_bus
         f = faults.get(sid, {})
-        st = {"id": sid, "bus": int(contract.EV_BUSES[b]), "index": i,
+        st = {"id": sid, "bus": int(ev_buses[b]), "index": i,
               "limit_w": float(cap_p[b] / per_bus * 1e6), "limit_var": float(cap_q[b] / per_bus * 1e6),
               "baseline_w": 0.0, "password": None, "cert_file": None, "key_file": None,
               "reject_every": int(f.get("reject_every", 0)),

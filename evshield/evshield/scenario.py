@@ -14,9 +14,10 @@ Schema (every key optional except where marked; defaults shown by
       startup_timeout_s: 60      # longest wait for every node to connect (wall s)
       failure_grace_s: 2.0       # after a node died: sim s still recorded, then the run stops
     plant:
-      type: linear               # linear (LinearModel .npz) | andes (nonlinear 39-bus case)
-      model: package://offline_synthesis/case/ieee39_linear.npz
-      case: ""                   # andes case file ("" = the packaged one)
+      type: linear               # linear (LinearModel .npz) | andes (nonlinear ANDES case)
+      model: ""                  # linear: a LinearModel .npz ("" = the case file's linear_model)
+      case: ""                   # the grid: a case name (new_england, npcc, wecc), a case file
+                                 # (.yaml), or an ANDES file of the New England grid ("" = New England)
       pss: true                  # andes: power-system stabilizers in service
       frame_period_s: 0.01       # PMU frame period, s
     controller:
@@ -29,7 +30,7 @@ Schema (every key optional except where marked; defaults shown by
       type: static               # none | static | switching | dynamic | dynamic_estimator
       start_s: 5.0
       magnitude_mw: 800.0        # total, split over the buses
-      buses: [...]               # default: the case file's attack_buses
+      buses: null                # null: the case file's attack_buses
       stop_s: null               # end of the attack (null = never)
       freq_hz: 0.0               # switching: frequency (0 = the attacker's reconnaissance finds it)
       model: ""                  # dynamic*: the attacker's LinearModel ("" = plant.model)
@@ -44,7 +45,7 @@ Schema (every key optional except where marked; defaults shown by
       per_frame: true            # redraw e every frame (else once per run)
       seed: 1                    # random seed (delays, uncertainty)
     ev:
-      fleet_mw: 2064.0           # EV fleet spread over the 19 load buses by load
+      fleet_mw: null             # EV fleet spread over the EV buses (null: the case file's fleet)
       resource_cap_mw: 0.0       # total |P| the defender really has, MW (0 = no cap)
       cluster_evs: 0             # CMS sends whole clusters of this many EVs (0 = continuous)
       rate_kw: 24.0              # charging / V2G rate per EV, kW
@@ -75,6 +76,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import importlib.util
 import math
 import os
@@ -83,7 +85,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import yaml
-from offline_synthesis.case_spec import NEW_ENGLAND
 
 
 class ScenarioError(ValueError):
@@ -157,14 +158,12 @@ def _str(pattern: str | None = None):
 
 
 def _buses(key: str, v: Any):
-    from evshield_base import contract
+    """A list of distinct bus numbers or None (the case's); checked against the case later."""
+    if v is None:
+        return None
     if not isinstance(v, list) or not v or not all(isinstance(b, int) and not isinstance(b, bool)
                                                    for b in v):
         raise ScenarioError(f"{key}: expected a non-empty list of bus numbers, got {v!r}")
-    bad = [b for b in v if b not in contract.EV_BUSES]
-    if bad:
-        raise ScenarioError(f"{key}: bus {bad[0]} is not a load bus of the 39-bus case "
-                            f"({', '.join(map(str, contract.EV_BUSES))})")
     if len(set(v)) != len(v):
         raise ScenarioError(f"{key}: a bus is listed twice: {v}")
     return list(v)
@@ -244,9 +243,10 @@ FIELDS: tuple[Field, ...] = (
     Field("ros.failure_grace_s", 2.0, _num(0.0, 60.0),
           "after a node died: sim s to keep recording before stopping the run"),
     Field("plant.type", "linear", _choice("linear", "andes"), "plant model"),
-    Field("plant.model", "package://offline_synthesis/case/ieee39_linear.npz", _path,
-          "LinearModel .npz (linear plant)"),
-    Field("plant.case", "", _path, "ANDES case file ('' = packaged New England case)"),
+    Field("plant.model", "", _path,
+          "LinearModel .npz of the linear plant and the attacker ('' = the case file's)"),
+    Field("plant.case", "", _path, "the grid: a case name (new_england, npcc, wecc), a case file "
+          "(.yaml) or an ANDES file of the New England grid ('' = New England)"),
     Field("plant.pss", True, _bool, "ANDES: PSS in service"),
     Field("plant.frame_period_s", 0.01, _num(0.001, 1.0), "PMU frame period, s"),
     Field("plant.input_timing", "average", _choice("average", "exact"),
@@ -265,9 +265,9 @@ FIELDS: tuple[Field, ...] = (
                                            "dynamic_estimator"),
           "attack kind (paper section 4.2)"),
     Field("attack.start_s", 5.0, _num(0.0), "attack start, s"),
-    Field("attack.magnitude_mw", 800.0, _num(0.0, 6000.0), "total attack load, MW"),
-    Field("attack.buses", list(NEW_ENGLAND.attack_buses), _buses,
-          "attacked buses (split equally; default: the case file's)"),
+    Field("attack.magnitude_mw", 800.0, _num(0.0, 100000.0), "total attack load, MW"),
+    Field("attack.buses", None, _buses,
+          "attacked buses (split equally; null = the case file's attack_buses)"),
     Field("attack.stop_s", None, _num(0.0, allow_none=True), "attack end, s (null = never)"),
     Field("attack.freq_hz", 0.0, _num(0.0, 50.0),
           "switching: frequency, Hz (0 = found by the attacker's reconnaissance)"),
@@ -283,8 +283,8 @@ FIELDS: tuple[Field, ...] = (
           "EV response error half-width (applied = (1 + e) command, |e| <= this)"),
     Field("uncertainty.per_frame", True, _bool, "redraw the EV response error every frame"),
     Field("uncertainty.seed", 1, _int(0, 2**31 - 1), "random seed (delays, uncertainty)"),
-    Field("ev.fleet_mw", 2064.0, _num(0.0, 100000.0, open_lo=True),
-          "EV fleet, MW, spread over the load buses by load"),
+    Field("ev.fleet_mw", None, _num(0.0, 1000000.0, open_lo=True, allow_none=True),
+          "EV fleet, MW, spread over the EV buses as the case file says (null = its fleet)"),
     Field("ev.resource_cap_mw", 0.0, _num(0.0), "total |P| really available, MW (0 = no cap)"),
     Field("ev.cluster_evs", 0, _int(0, 100000), "CMS sends whole clusters of this many EVs (0 = off)"),
     Field("ev.rate_kw", 24.0, _num(0.0, 1000.0, open_lo=True), "charging / V2G rate per EV, kW"),
@@ -367,6 +367,38 @@ class Scenario:
         """The path of ``key`` (``package://`` or relative to :attr:`base_dir`)."""
         return resolve_path(self.values[key], self.base_dir, key)
 
+    @property
+    def case(self):
+        """The grid's case file (:class:`offline_synthesis.case_spec.CaseSpec`) of ``plant.case``."""
+        return _case_spec(self.values["plant.case"], self.base_dir)
+
+    @property
+    def attack_buses(self) -> list[int]:
+        """``attack.buses``, or the case file's attack buses."""
+        buses = self.values["attack.buses"]
+        return list(buses) if buses is not None else list(self.case.attack_buses)
+
+    @property
+    def fleet_mw(self) -> float:
+        """``ev.fleet_mw``, or the case file's fleet, MW."""
+        fleet = self.values["ev.fleet_mw"]
+        return float(fleet) if fleet is not None else float(self.case.fleet_mw)
+
+    @property
+    def linear_model_path(self) -> Path:
+        """``plant.model``, or the case file's linear model."""
+        if self.values["plant.model"]:
+            return self.resolve("plant.model")
+        if self.case.linear_model is None:
+            raise ScenarioError(f"{self.source}: plant.model: the {self.case.name} case file names "
+                                "no linear_model; give plant.model")
+        return self.case.linear_model
+
+    def ev_capacity_mw(self) -> list[float]:
+        """EV capacity per EV bus of the case (its order), MW: :attr:`fleet_mw` as the case
+        file splits it."""
+        return [float(c) for c in self.case.ev_capacity_mw(fleet_mw=self.fleet_mw)]
+
     def with_values(self, **changes: Any) -> "Scenario":
         """A copy with dotted keys changed (``with_values(**{"controller.enabled": False})``)."""
         values = dict(self.values)
@@ -393,6 +425,19 @@ class Scenario:
         if w is not None:
             return w
         return self.values["attack.start_s"] if self.values["attack.type"] != "none" else 0.0
+
+
+@functools.lru_cache(maxsize=16)
+def _case_spec(value: str, base_dir: Path):
+    from offline_synthesis.case_spec import PACKAGED, resolve_case
+    from offline_synthesis.errors import CaseError
+
+    try:
+        if value and value not in PACKAGED:
+            return resolve_case(resolve_path(value, base_dir, "plant.case"))
+        return resolve_case(value)
+    except CaseError as exc:
+        raise ScenarioError(f"plant.case: {exc}") from None
 
 
 def resolve_path(value: str, base_dir: Path, key: str = "path") -> Path:
@@ -466,17 +511,25 @@ def from_dict(data: Any, source: Path | None = None, base_dir: Path | None = Non
             raise ScenarioError(f"{where}: a plant stall needs ros.mode realtime")
         if f.kind == "kill" and f["node"] == "grid_sim" and f["restart_after_s"] is not None:
             raise ScenarioError(f"{where}: the plant cannot be restarted (its state would be lost)")
+    base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
+    try:
+        spec = _case_spec(values["plant.case"], base)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{label}: {exc}") from None
+    if values["attack.buses"] is not None:
+        bad = [b for b in values["attack.buses"] if b not in spec.loads_mw]
+        if bad:
+            raise ScenarioError(f"{label}: attack.buses: bus {bad[0]} is not a load bus of the "
+                                f"{spec.name} case ({', '.join(map(str, spec.loads_mw))})")
     if values["ocpp.station_faults"]:
         from cms_ocpp_bridge.link import station_ids
-        from evshield_base import contract
-        known = station_ids(contract.EV_BUSES, values["ocpp.stations_per_bus"])
+        known = station_ids(spec.ev_buses, values["ocpp.stations_per_bus"])
         for i, f in enumerate(values["ocpp.station_faults"]):
             if f["station"] not in known:
                 raise ScenarioError(f"{label}: ocpp.station_faults[{i}].station: no station "
                                     f"{f['station']!r} (ids {known[0]} ... {known[-1]})")
         if values["ocpp.transport"] != "websocket":
             raise ScenarioError(f"{label}: ocpp.station_faults need ocpp.transport websocket")
-    base = base_dir if base_dir is not None else (source.parent if source else Path.cwd())
     return Scenario(values, source, base)
 
 
@@ -541,14 +594,12 @@ def check_scenario_files(sc: Scenario) -> None:
         raise ScenarioError(f"{sc.source}: attack.type: {sc['attack.type']!r} is not implemented "
                             f"by attacker_node (it has {', '.join(sorted(STRATEGIES))})")
     if sc["plant.type"] == "linear":
-        p = sc.resolve("plant.model")
+        p = sc.linear_model_path
         if not p.is_file():
             raise ScenarioError(f"{sc.source}: plant.model: {p} does not exist")
         _check_fault_generators(sc, p)
-    elif sc["plant.case"]:
-        p = sc.resolve("plant.case")
-        if not p.is_file():
-            raise ScenarioError(f"{sc.source}: plant.case: {p} does not exist")
+    elif not sc.case.andes_case.is_file():
+        raise ScenarioError(f"{sc.source}: plant.case: {sc.case.andes_case} does not exist")
     needs_gain = sc["controller.enabled"] or sc["compare_no_mitigation"]
     if needs_gain:
         p = sc.resolve("controller.gain_file")

@@ -78,7 +78,12 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     period = sc["plant.frame_period_s"]
     lockstep = sc["ros.mode"] == "lockstep"
     gain = str(sc.resolve("controller.gain_file"))
-    buses = list(sc["attack.buses"])
+    case = sc.case
+    buses = sc.attack_buses
+    # every node takes the grid's channels from the case file (the contract's defaults are
+    # New England's): EV buses in channel order and their capacity
+    ev = {"ev_buses": list(case.ev_buses)}
+    capacity = sc.ev_capacity_mw()
     nan_seq = -1
     if sc["faults.nan_frame_s"] is not None:
         nan_seq = int(round(sc["faults.nan_frame_s"] / period))
@@ -87,13 +92,15 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     grid = {
         "plant": sc["plant.type"],
         "pss": sc["plant.pss"],
-        "case_path": str(sc.resolve("plant.case")) if sc["plant.case"] else "",
-        "linear_model_path": str(sc.resolve("plant.model")) if sc["plant.type"] == "linear" else "",
+        "case_path": str(case.source if case.checked else case.andes_case)
+        if sc["plant.case"] else "",
+        "linear_model_path": str(sc.linear_model_path) if sc["plant.type"] == "linear" else "",
         "frame_period_s": period,
         "input_timing": sc["plant.input_timing"],
         "end_time_s": sc["duration_s"],
         "realtime": not lockstep,
         "attack_buses": buses,
+        **ev,
         "inject_nan_seq": nan_seq,
         "wait_for_start": True,
         # the plant counts its own matched PMU subscribers: observer, defender, attacker, recorder
@@ -102,14 +109,12 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         "status_period_s": 0.25,        # launcher progress and fault timing follow the status
         **faults,
     }
-    observer = {"gain_file": gain, "frame_period_s": period}
-    defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc["ev.fleet_mw"],
-                **faults}
+    observer = {"gain_file": gain, "frame_period_s": period, **ev}
+    defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc.fleet_mw,
+                "ev_capacity_mw": capacity, "ev_capacity_mvar": capacity, **ev, **faults}
     case_hash = ""
     if sc["plant.type"] == "andes":
-        from offline_synthesis.grid import DEFAULT_CASE, case_digest
-        case = sc.resolve("plant.case") if sc["plant.case"] else Path(str(DEFAULT_CASE))
-        case_hash = case_digest(case, pss=sc["plant.pss"], ev_buses=contract.EV_BUSES)
+        case_hash = case.digest(pss=sc["plant.pss"])
     if case_hash and defender_enabled and sc["controller.enabled"] and sc["controller.case_check"]:
         # the gain must be for the case in use: the observer refuses another one
         observer["expected_case_hash"] = defender["expected_case_hash"] = case_hash
@@ -125,7 +130,8 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
            "delay_max_s": (max_ms / 1e3) if max_ms is not None else mean_s + 3 * std_s,
            "delay_per": sc["delays.per"], "uncertainty": sc["uncertainty.ev_response"],
            "uncertainty_per_frame": sc["uncertainty.per_frame"], "seed": sc["uncertainty.seed"],
-           "ev_fleet_mw": sc["ev.fleet_mw"], "resource_cap_mw": sc["ev.resource_cap_mw"],
+           "ev_fleet_mw": sc.fleet_mw, "ev_capacity_mw": capacity, "ev_capacity_mvar": capacity,
+           "resource_cap_mw": sc["ev.resource_cap_mw"], **ev,
            "cluster_evs": sc["ev.cluster_evs"], "ev_rate_kw": sc["ev.rate_kw"]}
     attacker = {"strategy": sc["attack.type"], "attack_buses": buses,
                 "total_mw": sc["attack.magnitude_mw"], "start_s": sc["attack.start_s"],
@@ -135,9 +141,12 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         attacker["freq_hz"] = sc["attack.freq_hz"]
     elif sc["attack.type"] in ("dynamic", "dynamic_estimator"):
         attacker["linear_model_path"] = str(sc.resolve("attack.model") if sc["attack.model"]
-                                            else sc.resolve("plant.model"))
+                                            else sc.linear_model_path)
     if sc["ev.time_of_day_h"] is not None:
-        cap = fleet_capacity_mw(sc["ev.time_of_day_h"], sc["ev.include_private"], sc["uncertainty.seed"])
+        from offline_synthesis.case_spec import NEW_ENGLAND
+        cap = fleet_capacity_mw(sc["ev.time_of_day_h"], sc["ev.include_private"], sc["uncertainty.seed"],
+                                [case.loads_mw[b] for b in case.ev_buses],
+                                scale=case.fleet_mw / NEW_ENGLAND.fleet_mw)
         for p in (defender, cms):
             p["ev_capacity_mw"] = p["ev_capacity_mvar"] = cap
     # the bag keeps its case: replay --evaluate refuses a gain file for another one
@@ -150,14 +159,17 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     return out
 
 
-def fleet_capacity_mw(hour: float, include_private: bool, seed: int) -> list[float]:
-    """EV capacity per EV bus (MW, contract order) from the fleet model's day at ``hour``."""
+def fleet_capacity_mw(hour: float, include_private: bool, seed: int, loads_mw,
+                      scale: float = 1.0) -> list[float]:
+    """EV capacity per EV bus (MW, in the order of ``loads_mw``, the EV buses' loads) from the
+    fleet model's day at ``hour`` (New England's fleet), times ``scale`` (another grid's fleet
+    over New England's)."""
     import numpy as np
     from offline_synthesis import fleet
 
     profile = fleet.simulate_day(fleet.load_fleet_params(), np.random.default_rng(seed))
-    return [float(c) for c in fleet.available_capacity_mw(profile, hour, contract.bus_loads_mw(),
-                                                         include_private=include_private)]
+    return [scale * float(c) for c in fleet.available_capacity_mw(
+        profile, hour, np.asarray(loads_mw, float), include_private=include_private)]
 
 
 class _NoAliasDumper(yaml.SafeDumper):

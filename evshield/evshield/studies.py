@@ -30,7 +30,8 @@ from evshield_base.contract import EV_BUSES, default_ev_capacity_mw
 ATTACK_BUSES = list(NEW_ENGLAND.attack_buses)
 ATTACK4_BUSES = list(NEW_ENGLAND.attack4_buses)
 ATTACK4_LOADS_MW = [NEW_ENGLAND.loads_mw[b] for b in ATTACK4_BUSES]
-ATTACK4_MW = round(0.19 * sum(ATTACK4_LOADS_MW), 2)        # 395.96 MW, as in the paper
+ATTACK4_MW = NEW_ENGLAND.attack4_mw                          # 395.96 MW, as in the paper
+ATTACK_MW = NEW_ENGLAND.attack_mw                            # 800 MW
 
 #: Robust mixed mitigation goals per attack: (max, mean) |Δf| reduction against the unmitigated
 #: run, %, as the case-study checks judge them (the paper eliminates every attack).
@@ -38,9 +39,9 @@ REDUCTION_GOALS_PCT = {1: (95, 97), 2: (95, 97), 3: (97, 97), 4: (97, 97)}
 
 #: Attack sections of the scenarios: attacks 1-4 of the paper.
 ATTACKS = {
-    1: {"type": "static", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
-    2: {"type": "switching", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
-    3: {"type": "dynamic", "magnitude_mw": 800.0, "buses": ATTACK_BUSES},
+    1: {"type": "static", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
+    2: {"type": "switching", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
+    3: {"type": "dynamic", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
     4: {"type": "dynamic", "magnitude_mw": ATTACK4_MW, "buses": ATTACK4_BUSES},
 }
 #: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
@@ -443,12 +444,18 @@ def run_stamp(sc: scn.Scenario) -> str:
     nested.pop("name", None)
     nested.pop("output_dir", None)
     files = {}
+    case = sc.case
     for key in ("controller.gain_file", "plant.model", "plant.case", "attack.model"):
-        if not sc[key]:
+        if key == "plant.case":
+            paths = [p for p in (case.source, case.andes_case, case.dyr) if p is not None]
+        elif key == "plant.model" and not sc[key] and case.linear_model is not None:
+            paths = [case.linear_model]
+        elif not sc[key]:
             continue
-        path = sc.resolve(key)
-        paths = [path.with_suffix(".npz"), path.with_suffix(".json")] \
-            if key == "controller.gain_file" else [path]
+        elif key == "controller.gain_file":
+            paths = [sc.resolve(key).with_suffix(".npz"), sc.resolve(key).with_suffix(".json")]
+        else:
+            paths = [sc.resolve(key)]
         files[key] = [_sha256(p) if p.is_file() else "missing" for p in paths]
     return json.dumps({"scenario": nested, "files": files}, sort_keys=True, default=str)
 

@@ -14,7 +14,8 @@ REPO = Path(__file__).resolve().parents[2]
 def test_defaults_are_the_paper_attack_1():
     sc = scn.from_dict({})
     assert sc["attack.type"] == "static" and sc["attack.magnitude_mw"] == 800.0
-    assert sc["attack.buses"] == [3, 4, 24, 29] and sc["attack.start_s"] == 5.0
+    assert sc.attack_buses == [3, 4, 24, 29] and sc["attack.start_s"] == 5.0
+    assert sc.fleet_mw == 2064.0 and sum(sc.ev_capacity_mw()) == pytest.approx(2064.0)
     assert sc["duration_s"] == 30.0 and sc.window_start_s == 5.0
 
 
@@ -105,7 +106,7 @@ def test_paths_relative_to_the_scenario_and_package_urls(tmp_path):
     sc = scn.from_dict({"plant": {"model": "m.npz"}}, tmp_path / "s.yaml", tmp_path)
     assert sc.resolve("plant.model") == tmp_path / "m.npz"
     sc = scn.from_dict({})
-    assert sc.resolve("plant.model").parts[-3:] == ("offline_synthesis", "case", "ieee39_linear.npz")
+    assert sc.linear_model_path.parts[-3:] == ("offline_synthesis", "case", "ieee39_linear.npz")
     with pytest.raises(scn.ScenarioError, match="not importable"):
         scn.from_dict({"plant": {"model": "package://no_such_pkg/x"}}).resolve("plant.model")
 

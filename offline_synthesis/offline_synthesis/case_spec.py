@@ -3,7 +3,10 @@
 A case file (YAML, e.g. ``case/new_england.yaml``) is the one place a grid's bus lists live;
 the contract, the nodes' defaults, the synthesis and the studies take their channels from it.
 :func:`load_case_spec` validates a file without loading ANDES (one :class:`CaseError` line
-naming the key); :meth:`CaseSpec.check_against` compares it with the loaded ANDES system.
+naming the key); :meth:`CaseSpec.load_andes` loads its ANDES case (an xlsx, or a PSS/E raw
+file with its dyr, with the case file's parameter ``changes`` applied) and
+:meth:`CaseSpec.check_against` compares the two.  :func:`resolve_case` turns what a user
+types after ``--case`` (a packaged name, a case file or a bare ANDES file) into a spec.
 
 Units: MW.
 """
@@ -17,8 +20,24 @@ from pathlib import Path
 from .errors import CaseError
 
 #: The packaged case files, by name.
-PACKAGED = {"new_england": "new_england.yaml"}
+PACKAGED = {"new_england": "new_england.yaml", "npcc": "npcc.yaml", "wecc": "wecc.yaml"}
 FLEET_SPLITS = ("by_load", "equal")
+#: Prefix of a path inside ANDES's own case library (``andes:npcc/npcc.raw``).
+ANDES_PREFIX = "andes:"
+
+
+@dataclasses.dataclass(frozen=True)
+class Change:
+    """One parameter change applied to the loaded ANDES case (a documented case fix).
+
+    ``idx`` is a device idx of ``model`` or ``'all'``; ``value`` is in ANDES's units of the
+    parameter (per unit on the device base unless ANDES says otherwise).
+    """
+
+    model: str
+    idx: str
+    param: str
+    value: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +56,14 @@ class CaseSpec:
     attack_buses : tuple of int  buses of the paper-like attacks (1-3)
     source : Path                the file it came from
     attack4_buses : tuple of int buses of the paper's attack 4 (default: ``attack_buses``)
+    dyr : Path or None           PSS/E dynamic data of a raw ``andes_case``
+    changes : tuple of Change    parameter changes applied after loading (case fixes)
+    linear_model : Path or None  the full-order LinearModel (.npz) of the case with its EV and
+                                 attack buses (``evshield model --case NAME --save PATH``)
+    attack_mw : float            total load of the paper-like attacks 1-3, MW (default: 13 % of
+                                 the net load, as the paper's 800 MW on New England)
+    checked : bool               ``loads_mw`` describes ``andes_case`` (False for a bare ANDES
+                                 file given in place of the spec's, see :func:`resolve_case`)
     """
 
     name: str
@@ -49,10 +76,88 @@ class CaseSpec:
     attack_buses: tuple
     source: Path
     attack4_buses: tuple = ()
+    dyr: Path | None = None
+    changes: tuple = ()
+    attack_mw: float = 0.0
+    linear_model: Path | None = None
+    checked: bool = True
+
+    @property
+    def attack4_mw(self) -> float:
+        """Attack 4's total, MW: 19 % of its buses' load (the paper's 395.96 MW on New England)."""
+        return round(0.19 * sum(self.loads_mw[b] for b in self.attack4_buses), 2)
 
     @property
     def load_buses(self) -> tuple:
         return tuple(self.loads_mw)
+
+    @property
+    def total_load_mw(self) -> float:
+        """Net active load of the case, MW."""
+        return float(sum(self.loads_mw.values()))
+
+    def digest(self, pss: bool | None = None, ev_buses=None) -> str:
+        """SHA-256 (hex) of what a controller depends on: the ANDES case's bytes (and its dyr
+        and changes, where there are any), the PSS flag and the EV buses (default: this spec's)."""
+        import hashlib
+
+        h = hashlib.sha256(self.andes_case.read_bytes())
+        if self.dyr is not None or self.changes:
+            h.update(self.dyr.read_bytes() if self.dyr is not None else b"")
+            h.update(repr([dataclasses.astuple(c) for c in self.changes]).encode())
+        pss = self.pss if pss is None else pss
+        buses = self.ev_buses if ev_buses is None else ev_buses
+        h.update(repr((bool(pss), tuple(map(int, buses)))).encode())
+        return h.hexdigest()
+
+    def load_andes(self):
+        """The ANDES system of this case, loaded with ``setup=False``, changes applied.
+
+        Raises
+        ------
+        CaseError
+            The case or dyr file is missing or names a model ANDES does not support, or a
+            change names an unknown model, device or parameter.
+        """
+        import contextlib
+        import io
+        import logging
+
+        import andes
+
+        for what, path in (("andes_case", self.andes_case), ("dyr", self.dyr)):
+            if path is not None and not path.is_file():
+                raise CaseError(f"{self.source}: {what}: {path} does not exist")
+        unsupported = _Unsupported()
+        logger = logging.getLogger("andes")
+        logger.addHandler(unsupported)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                kw = {"addfile": str(self.dyr)} if self.dyr is not None else {}
+                ss = andes.load(str(self.andes_case), setup=False, no_output=True,
+                                default_config=True, **kw)
+        finally:
+            logger.removeHandler(unsupported)
+        if unsupported.models:
+            raise CaseError(f"{self.source}: {(self.dyr or self.andes_case).name}: ANDES does not "
+                            f"support model {unsupported.models[0]}")
+        if ss is None:
+            raise CaseError(f"{self.source}: ANDES could not read {self.andes_case.name}")
+        for i, c in enumerate(self.changes):
+            where = f"{self.source}: changes[{i}]"
+            model = ss.models.get(c.model)
+            if model is None:
+                raise CaseError(f"{where}: ANDES has no model {c.model!r}")
+            if c.param not in model.params:
+                raise CaseError(f"{where}: {c.model} has no parameter {c.param!r}")
+            values = getattr(model, c.param).v
+            if c.idx == "all":
+                values[:] = [c.value] * len(values)
+            elif c.idx in model.idx.v:
+                values[list(model.idx.v).index(c.idx)] = c.value
+            else:
+                raise CaseError(f"{where}: {c.model} has no device {c.idx!r}")
+        return ss
 
     def ev_capacity_mw(self, buses=None, fleet_mw: float | None = None):
         """EV capacity per bus of ``buses`` (default: the EV buses), MW: the fleet spread by load
@@ -66,7 +171,9 @@ class CaseSpec:
             raise CaseError(f"bus {unknown[0]} is not a load bus of the {self.name} case")
         if self.fleet_split == "equal":
             return np.full(len(buses), fleet / len(buses))
-        load = np.array([self.loads_mw[b] for b in buses], dtype=float)
+        load = np.array([max(self.loads_mw[b], 0.0) for b in buses], dtype=float)
+        if not load.sum() > 0:
+            raise CaseError(f"buses {list(buses)} carry no load to split the fleet by")
         return fleet * load / load.sum()
 
     def check_against(self, system) -> None:
@@ -99,6 +206,50 @@ class CaseSpec:
                             f"{self.andes_case.name} is not listed")
 
 
+class _Unsupported(__import__("logging").Handler):
+    """Collects the models ANDES's PSS/E reader skips ('Models not yet supported: ...')."""
+
+    def __init__(self):
+        super().__init__()
+        self.models: list[str] = []
+
+    def emit(self, record):
+        msg = record.getMessage()
+        if msg.startswith("Models not yet supported:"):
+            self.models += [m.strip() for m in msg.split(":", 1)[1].split(",") if m.strip()]
+
+
+def _andes_path(value, source: Path) -> Path:
+    """A case-file path: ``andes:<rel>`` inside ANDES's case library, else relative to ``source``."""
+    text = str(value)
+    if text.startswith(ANDES_PREFIX):
+        import andes
+
+        return Path(andes.get_case(text[len(ANDES_PREFIX):], check=False))
+    p = Path(text)
+    return p if p.is_absolute() else source.parent / p
+
+
+_CHANGE_KEYS = {"model", "idx", "param", "value"}
+
+
+def _changes(where: str, v) -> tuple:
+    if v is None:
+        return ()
+    if not isinstance(v, list):
+        raise CaseError(f"{where}: expected a list of {{model, idx, param, value}}")
+    out = []
+    for i, c in enumerate(v):
+        if not isinstance(c, dict) or not _CHANGE_KEYS <= set(c) <= _CHANGE_KEYS | {"why"}:
+            raise CaseError(f"{where}[{i}]: expected keys model, idx, param, value (and why), "
+                            f"got {c!r}")
+        val = c["value"]
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            raise CaseError(f"{where}[{i}].value: expected a number, got {val!r}")
+        out.append(Change(str(c["model"]), str(c["idx"]), str(c["param"]), float(val)))
+    return tuple(out)
+
+
 def _buses(where: str, v) -> tuple:
     if not isinstance(v, list) or not v or not all(isinstance(b, int) and not isinstance(b, bool)
                                                    for b in v):
@@ -113,17 +264,17 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     where = str(source)
     if not isinstance(data, dict):
         raise CaseError(f"{where}: expected a mapping at the top level")
-    known = {"name", "description", "andes_case", "pss", "loads_mw", "ev_buses", "fleet",
-             "attack_buses", "attack4_buses"}
+    known = {"name", "description", "andes_case", "dyr", "changes", "pss", "loads_mw",
+             "ev_buses", "fleet", "attack_buses", "attack4_buses", "attack_mw", "linear_model"}
     extra = sorted(set(data) - known)
     if extra:
         raise CaseError(f"{where}: unknown key {extra[0]!r} (known: {', '.join(sorted(known))})")
     for key in ("name", "andes_case", "loads_mw", "attack_buses"):
         if key not in data:
             raise CaseError(f"{where}: {key} is missing")
-    andes_case = Path(str(data["andes_case"]))
-    if not andes_case.is_absolute():
-        andes_case = source.parent / andes_case
+    andes_case = _andes_path(data["andes_case"], source)
+    dyr = _andes_path(data["dyr"], source) if data.get("dyr") else None
+    changes = _changes(f"{where}: changes", data.get("changes"))
     loads = data["loads_mw"]
     if not isinstance(loads, dict) or not loads:
         raise CaseError(f"{where}: loads_mw: expected a mapping bus: MW")
@@ -131,11 +282,13 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     for b, mw in loads.items():
         if isinstance(b, bool) or not isinstance(b, int):
             raise CaseError(f"{where}: loads_mw: bus {b!r} is not a bus number")
-        if isinstance(mw, bool) or not isinstance(mw, (int, float)) or mw < 0:
-            raise CaseError(f"{where}: loads_mw: bus {b}: expected a load >= 0 MW, got {mw!r}")
+        if isinstance(mw, bool) or not isinstance(mw, (int, float)) or not abs(mw) < 1e6:
+            raise CaseError(f"{where}: loads_mw: bus {b}: expected a load in MW, got {mw!r}")
         loads_mw[b] = float(mw)
     ev = data.get("ev_buses", "all")
-    ev_buses = tuple(loads_mw) if ev == "all" else _buses(f"{where}: ev_buses", ev)
+    # 'all': every bus with a positive load (a negative one is net generation: no EV fleet)
+    ev_buses = tuple(b for b, mw in loads_mw.items() if mw > 0) if ev == "all" else \
+        _buses(f"{where}: ev_buses", ev)
     attack = _buses(f"{where}: attack_buses", data["attack_buses"])
     attack4 = _buses(f"{where}: attack4_buses", data["attack4_buses"]) \
         if "attack4_buses" in data else attack
@@ -144,6 +297,9 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
         if bad:
             raise CaseError(f"{where}: {key}: bus {bad[0]} is not a load bus of the case "
                             "(loads_mw)")
+    low = [b for b in ev_buses if not loads_mw[b] > 0]
+    if low:
+        raise CaseError(f"{where}: ev_buses: bus {low[0]} has no positive load to carry EVs")
     fleet = data.get("fleet", {}) or {}
     if not isinstance(fleet, dict) or set(fleet) - {"total_mw", "split"}:
         raise CaseError(f"{where}: fleet: expected total_mw and split")
@@ -153,12 +309,18 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     split = fleet.get("split", "by_load")
     if split not in FLEET_SPLITS:
         raise CaseError(f"{where}: fleet.split: expected one of {', '.join(FLEET_SPLITS)}, got {split!r}")
+    attack_mw = data.get("attack_mw", round(0.13 * sum(loads_mw.values()), -1))
+    if isinstance(attack_mw, bool) or not isinstance(attack_mw, (int, float)) or not attack_mw > 0:
+        raise CaseError(f"{where}: attack_mw: expected MW > 0, got {attack_mw!r}")
     pss = data.get("pss", True)
     if not isinstance(pss, bool):
         raise CaseError(f"{where}: pss: expected true or false, got {pss!r}")
     return CaseSpec(name=str(data["name"]), andes_case=andes_case, pss=pss, loads_mw=loads_mw,
                     ev_buses=ev_buses, fleet_mw=float(total), fleet_split=split,
-                    attack_buses=attack, source=source, attack4_buses=attack4)
+                    attack_buses=attack, source=source, attack4_buses=attack4, dyr=dyr,
+                    changes=changes, attack_mw=float(attack_mw),
+                    linear_model=_andes_path(data["linear_model"], source)
+                    if data.get("linear_model") else None)
 
 
 def load_case_spec(path) -> CaseSpec:
@@ -185,7 +347,35 @@ def load_case_spec(path) -> CaseSpec:
     return parse_case_spec(data, path)
 
 
+def resolve_case(case=None) -> CaseSpec:
+    """What a user gives as a case -> its spec.
+
+    ``None`` or ``''``: New England; a packaged name (:data:`PACKAGED`) or a case file
+    (``.yaml`` / ``.yml``): that spec; a :class:`CaseSpec`: itself; any other existing file: an
+    ANDES case of the New England grid (its bus lists), e.g. ``ieee39_static_exciters.xlsx``.
+
+    Raises
+    ------
+    CaseError
+        No such file or name (one line).
+    """
+    if isinstance(case, CaseSpec):
+        return case
+    if case is None or str(case) == "":
+        return NEW_ENGLAND
+    text = str(case)
+    if text in PACKAGED or Path(text).suffix in (".yaml", ".yml"):
+        return load_case_spec(text)
+    p = Path(text).expanduser()
+    if not p.is_file():
+        raise CaseError(f"grid case not found: {text} (a case name: {', '.join(PACKAGED)}; "
+                        "a case file .yaml; or an ANDES case file of the New England grid)")
+    return dataclasses.replace(NEW_ENGLAND, andes_case=p.resolve(), linear_model=None,
+                               checked=False)
+
+
 #: The project's default grid.
 NEW_ENGLAND = load_case_spec("new_england")
 
-__all__ = ["CaseSpec", "NEW_ENGLAND", "load_case_spec", "parse_case_spec", "PACKAGED"]
+__all__ = ["CaseSpec", "Change", "NEW_ENGLAND", "load_case_spec", "parse_case_spec",
+           "resolve_case", "PACKAGED"]

@@ -1,8 +1,8 @@
-"""The New England 39-bus grid as an ANDES case: stepped simulation and linearization.
+"""A grid as an ANDES case: stepped simulation and linearization.
 
-A :class:`GridCase` is the case data (``case/ieee39_evshield.xlsx``, see
-``case/README.md``) plus one controllable constant-power EV load at each EV
-bus and one attack load at each attacked bus.  It serves two routines:
+A :class:`GridCase` is the case data (a case file, :mod:`case_spec`: by default the New
+England 39-bus ``case/ieee39_evshield.xlsx``, see ``case/README.md``) plus one controllable
+constant-power EV load at each EV bus and one attack load at each attacked bus.  It serves two routines:
 
 * nonlinear fixed-step simulation, advanced from Python with the EV and
   attack set-points changed between steps (:meth:`GridCase.advance`);
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case_spec import NEW_ENGLAND
+from .case_spec import NEW_ENGLAND, resolve_case
 from .errors import CaseError, DimensionError
 from .linear import LinearModel
 
@@ -65,19 +65,32 @@ def case_digest(case_path: str | Path, *, pss: bool, ev_buses) -> str:
     return h.hexdigest()
 
 
+def generator_names(buses) -> tuple[str, ...]:
+    """``G<bus>`` per machine, in order; a second machine at a bus is ``G<bus>_2``, and so on."""
+    seen: dict[int, int] = {}
+    names = []
+    for b in buses:
+        k = seen[int(b)] = seen.get(int(b), 0) + 1
+        names.append(f"G{int(b)}" if k == 1 else f"G{int(b)}_{k}")
+    return tuple(names)
+
+
 class GridCase:
-    """The 39-bus case with EV and attack loads, for simulation and linearization.
+    """A grid case with EV and attack loads, for simulation and linearization.
 
     Parameters
     ----------
-    case_path : path, optional
-        ANDES case file; default: the project's ``ieee39_evshield.xlsx``.
-    pss : bool
-        Keep the power system stabilizers in service (``False``: case study 1).
+    case_path : path, str or CaseSpec, optional
+        The grid (:func:`case_spec.resolve_case`): a case name (``new_england``, ``npcc``,
+        ``wecc``), a case file (.yaml), or an ANDES case file of the New England grid;
+        default: New England.
+    pss : bool, optional
+        Keep the power system stabilizers in service (``False``: case study 1); default:
+        the case file's ``pss``.
     ev_buses : sequence of int, optional
-        Buses with a controllable EV load; default :data:`LOAD_BUSES`.
-    attack_buses : sequence of int
-        Buses with an attack load; default :data:`ATTACK_BUSES`.
+        Buses with a controllable EV load; default: the case file's.
+    attack_buses : sequence of int, optional
+        Buses with an attack load; default: the case file's.
     step_s : float
         Integration step of :meth:`advance`, seconds.
     newton_tol : float
@@ -97,24 +110,30 @@ class GridCase:
     ``t = 0`` and silently ignores later changes of their power.
     """
 
-    def __init__(self, case_path=None, *, pss: bool = True, ev_buses=None,
-                 attack_buses=ATTACK_BUSES, step_s: float = 0.01, newton_tol: float = 1e-3):
+    def __init__(self, case_path=None, *, pss: bool | None = None, ev_buses=None,
+                 attack_buses=None, step_s: float = 0.01, newton_tol: float = 1e-3):
         import andes
 
         andes.config_logger(stream_level=logging.ERROR)
-        self.case_path = Path(case_path) if case_path is not None else Path(str(DEFAULT_CASE))
+        #: The case file (:class:`case_spec.CaseSpec`).
+        self.spec = spec = resolve_case(case_path)
+        self.case_path = spec.andes_case
         if not self.case_path.is_file():
             raise CaseError(f"grid case not found: {self.case_path}")
-        self.pss = bool(pss)
-        self.ev_buses = tuple(int(b) for b in (LOAD_BUSES if ev_buses is None else ev_buses))
-        self.attack_buses = tuple(int(b) for b in attack_buses)
+        self.pss = spec.pss if pss is None else bool(pss)
+        self.ev_buses = tuple(int(b) for b in (spec.ev_buses if ev_buses is None else ev_buses))
+        self.attack_buses = tuple(int(b) for b in (spec.attack_buses if attack_buses is None
+                                                   else attack_buses))
         if not step_s > 0:
             raise CaseError(f"step_s must be positive, got {step_s}")
         self.step_s = float(step_s)
 
-        with _quiet():
-            ss = andes.load(str(self.case_path), setup=False, no_output=True,
-                            default_config=True)
+        ss = spec.load_andes()
+        if spec.checked:
+            spec.check_against(ss)
+        if not ss.GENROU.n:
+            raise CaseError(f"{self.case_path.name}: no GENROU machine (the PMUs measure GENROU "
+                            "rotor speeds)")
         bus_ids = set(int(b) for b in ss.Bus.idx.v)
         for name, buses in (("ev_buses", self.ev_buses), ("attack_buses", self.attack_buses)):
             unknown = sorted(set(buses) - bus_ids)
@@ -157,10 +176,11 @@ class GridCase:
                   if not str(i).startswith(("EV_", "ATK_"))}
         #: Base load of each EV bus, MW (0 where the bus has no load).
         self.load_mw = np.array([load_p.get(b, 0.0) * S_BASE_MVA for b in self.ev_buses])
-        #: Generator names in output order.
-        self.gen_names = tuple(f"G{int(b)}" for b in ss.GENROU.bus.v)
+        #: Generator names in output order: ``G<bus>``, the k-th further machine at a bus
+        #: ``G<bus>_<k+1>``.
+        self.gen_names = generator_names(ss.GENROU.bus.v)
         #: Identity of the case file and options (hex), recorded in gain files.
-        self.case_hash = case_digest(self.case_path, pss=self.pss, ev_buses=self.ev_buses)
+        self.case_hash = spec.digest(pss=self.pss, ev_buses=self.ev_buses)
         self._initialized = False
 
     # ------------------------------------------------------------------ set-up
@@ -375,7 +395,7 @@ class GridCase:
         ss.TDS.custom_event = True
 
     def freq_hz(self) -> np.ndarray:
-        """Generator rotor frequencies, Hz, shape (10,), in :attr:`gen_names` order.
+        """Generator rotor frequencies, Hz, shape (n_gen,), in :attr:`gen_names` order.
 
         A tripped machine's states freeze; its entry is then the inertia-weighted
         centre-of-inertia frequency of the machines in service (what a PMU at its

@@ -117,8 +117,8 @@ class LinearModel:
         return h.hexdigest()
 
     def save(self, path: str | Path) -> None:
-        """Write the model to an ``.npz`` file."""
-        np.savez(path, A=self.A, B=self.B, Bd=self.Bd, C=self.C, D=self.D, Dd=self.Dd,
+        """Write the model to an ``.npz`` file (compressed)."""
+        np.savez_compressed(path, A=self.A, B=self.B, Bd=self.Bd, C=self.C, D=self.D, Dd=self.Dd,
                  names=np.array(json.dumps({
                      "state_names": self.state_names, "input_names": self.input_names,
                      "disturbance_names": self.disturbance_names,

@@ -60,7 +60,8 @@ def electromechanical_modes(model: LinearModel, gen_names=None, band_hz=EM_BAND_
     model : LinearModel
         State names must follow ANDES's ``'omega GENROU k'`` convention.
     gen_names : sequence of str, optional
-        Display names of the generators, in the order of ``GENROU 1..n``.
+        Display names of the GENROU generators, in their order (other machines keep
+        ANDES's names, e.g. ``'GENCLS 3'``).
     band_hz : (float, float)
         Frequency band searched, Hz.
     min_mech_share : float
@@ -77,8 +78,12 @@ def electromechanical_modes(model: LinearModel, gen_names=None, band_hz=EM_BAND_
     W = np.linalg.inv(V)
     P = np.abs(V * W.T)
     gens = sorted({g for g in map(_generator_of, model.state_names) if g},
-                  key=lambda s: int(s.split()[-1]))
-    display = dict(zip(gens, gen_names)) if gen_names is not None else {g: g for g in gens}
+                  key=lambda s: (s.split()[0] != "GENROU", int(s.split()[-1])))
+    # gen_names name the GENROU machines (the PMUs' generators); classical machines (GENCLS)
+    # keep ANDES's name
+    display = {g: g for g in gens}
+    if gen_names is not None:
+        display.update(zip([g for g in gens if g.startswith("GENROU ")], gen_names))
     speed_idx = {g: model.state_names.index(f"omega {g}") for g in gens
                  if f"omega {g}" in model.state_names}
     modes = []

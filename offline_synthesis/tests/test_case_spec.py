@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from offline_synthesis.case_spec import NEW_ENGLAND, load_case_spec, parse_case_spec
+from offline_synthesis.case_spec import NEW_ENGLAND, load_case_spec, parse_case_spec, resolve_case
 from offline_synthesis.errors import CaseError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -43,16 +43,76 @@ def test_a_load_the_andes_case_does_not_have_is_refused():
     (lambda d: d.update(attack_buses=[]), "non-empty list"),
     (lambda d: d.update(colour="red"), "unknown key 'colour'"),
     (lambda d: d.pop("loads_mw"), "loads_mw is missing"),
-    (lambda d: d["loads_mw"].update({7: -1.0}), "bus 7: expected a load >= 0"),
+    (lambda d: d.update(ev_buses=[3, 7], loads_mw={**d["loads_mw"], 7: -1.0}),
+     "bus 7 has no positive load"),
+    (lambda d: d.update(changes=[{"model": "IEEEX1", "idx": "all", "param": "KE"}]),
+     r"changes\[0\]: expected keys"),
     (lambda d: d.update(fleet={"total_mw": 10.0, "split": "random"}), "fleet.split"),
 ], ids=["unknown-ev-bus", "repeated", "empty", "unknown-key", "no-loads", "negative-load",
-        "bad-split"])
+        "change-without-value", "bad-split"])
 def test_bad_case_files_are_one_line_errors(change, message):
     data = yaml.safe_load(CASE_FILE.read_text())
     change(data)
     with pytest.raises(CaseError, match=message) as err:
         parse_case_spec(data, CASE_FILE)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("name", ["npcc", "wecc"])
+def test_the_bigger_grids_match_their_andes_cases(name):
+    spec = load_case_spec(name)
+    ss = spec.load_andes()                        # PSS/E raw + dyr, the case fixes applied
+    spec.check_against(ss)
+    assert not set(spec.ev_buses) & {b for b, mw in spec.loads_mw.items() if mw <= 0}
+    assert spec.ev_capacity_mw().sum() == pytest.approx(spec.fleet_mw)
+    for change in spec.changes:                   # each fix took effect
+        model = ss.models[change.model]
+        values = getattr(model, change.param).v
+        picked = values if change.idx == "all" else [values[list(model.idx.v).index(change.idx)]]
+        assert all(v == change.value for v in picked)
+
+
+def _npcc_with(tmp_path, **changes):
+    data = yaml.safe_load(load_case_spec("npcc").source.read_text())
+    data.update(changes)
+    return parse_case_spec(data, tmp_path / "grid.yaml")
+
+
+def test_a_load_bus_the_andes_case_does_not_have_is_refused(tmp_path):
+    spec = _npcc_with(tmp_path, loads_mw={**load_case_spec("npcc").loads_mw, 999: 10.0})
+    with pytest.raises(CaseError, match="no bus 999 in npcc.raw"):
+        spec.check_against(spec.load_andes())
+
+
+def test_a_model_andes_does_not_support_is_refused(tmp_path):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(load_case_spec("npcc").dyr.read_text() + "     21 'FOOBAR' 1  1.0 2.0 /\n")
+    spec = _npcc_with(tmp_path, dyr=str(dyr))
+    with pytest.raises(CaseError, match="bad.dyr: ANDES does not support model FOOBAR") as err:
+        spec.load_andes()
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"model": "NOSUCH", "idx": "all", "param": "KE", "value": 1}, "ANDES has no model 'NOSUCH'"),
+    ({"model": "IEEEX1", "idx": "IEEEX1_99", "param": "KE", "value": 1}, "no device 'IEEEX1_99'"),
+    ({"model": "IEEEX1", "idx": "all", "param": "XX", "value": 1}, "no parameter 'XX'"),
+], ids=["model", "device", "parameter"])
+def test_a_change_to_something_the_case_lacks_is_refused(tmp_path, change, message):
+    spec = _npcc_with(tmp_path, changes=[change])
+    with pytest.raises(CaseError, match=message):
+        spec.load_andes()
+
+
+def test_resolve_case_takes_names_files_and_bare_andes_cases():
+    assert resolve_case(None) is NEW_ENGLAND and resolve_case("") is NEW_ENGLAND
+    assert resolve_case("npcc").name == "npcc"
+    assert resolve_case(str(load_case_spec("wecc").source)).name == "wecc"
+    bare = resolve_case(str(NEW_ENGLAND.andes_case))   # an ANDES file: the New England lists
+    assert bare.ev_buses == NEW_ENGLAND.ev_buses and not bare.checked
+    assert bare.digest() == NEW_ENGLAND.digest()       # the same case, the same identity
+    with pytest.raises(CaseError, match="grid case not found: nope.xlsx"):
+        resolve_case("nope.xlsx")
 
 
 def test_a_missing_case_file_is_one_line(tmp_path):

@@ -5,6 +5,7 @@
 name: new_england
 description: New England IEEE 39-bus, 10 GENROU machines with IEEEX1, TGOV1N and IEEEST (see README.md)
 andes_case: ieee39_evshield.xlsx      # relative to this file's folder
+linear_model: ieee39_linear.npz       # the full-order linear model (evshield model --case new_england --save ...)
 pss: true                             # the stabilizers in service (false: the paper's case study 1)
 # Active load per load bus, MW, as set in the ANDES case (MATPOWER case39; README.md).
 # test_case_spec.py checks them against the ANDES case's PQ loads.
@@ -32,5 +33,6 @@ ev_buses: all                         # every load bus carries an aggregate EV l
 fleet:
   total_mw: 2064.0                    # paper section 4: average connected public EV load at 50 % penetration
   split: by_load                      # the fleet spread over the EV buses in proportion to their load
+attack_mw: 800.0                      # attacks 1-3: the paper's 800 MW (13 % of the load)
 attack_buses: [3, 4, 24, 29]          # the paper's attacks 1-3 (section 4.2)
 attack4_buses: [3, 4, 18, 39]         # the paper's attack 4 (19 % of these buses' load, split by load)
