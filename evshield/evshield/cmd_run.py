@@ -175,7 +175,7 @@ def main(args) -> int:
         return 1
     print()
     print(f"{sc.name}: {sc['plant.type']} plant, {sc['attack.type']} attack "
-          f"{sc['attack.magnitude_mw']:g} MW on buses {sc['attack.buses']} at "
+          f"{sc['attack.magnitude_mw']:g} MW on buses {sc.attack_buses} at "
           f"{sc['attack.start_s']:g} s, {controller_label(sc)}, {sc['ros.mode']}")
     print(mt.format_table(m))
     print(f"wall {out.wall_s:.1f} s for {out.sim_s:.2f} s simulated ({out.rtf:.1f}x real time)")

@@ -432,7 +432,6 @@ PAPER_EV = {1: "0.4 kWh lost in total (2 miles); about double the cost of attack
 def ev_impact_markdown(res, base: dict) -> str:
     from . import metrics as mt
     from . import scenario as scn
-    from evshield_base.contract import default_ev_capacity_mw
 
     lines = ["| row | EVs used | engaged s | energy lost kWh/EV | charging missed kWh/EV | "
              "range lost miles | cost/EV 24 kW | cost/EV 50 kW | utility total CAD (24 / 50 kW) | paper |",
@@ -444,7 +443,7 @@ def ev_impact_markdown(res, base: dict) -> str:
             continue
         sc = scn.from_dict(_merge(base, r.case.values), base_dir=r.run_dir.parent)
         s = mt.load_series(r.run_dir / "bag")
-        cap = default_ev_capacity_mw(fleet_mw=sc["ev.fleet_mw"])
+        cap = sc.ev_capacity_mw()
         imp = mt.ev_impact(s.ev_t_s, s.ev_p_mw, cap, sc["ev.rate_kw"], t_end_s=float(s.t_s[-1]))
         c24, c50 = imp.cost_per_ev_cad[24.0], imp.cost_per_ev_cad[50.0]
         u24, u50 = imp.utility_cost_cad[24.0], imp.utility_cost_cad[50.0]

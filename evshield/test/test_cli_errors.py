@@ -152,3 +152,40 @@ def test_study_bad_case(tmp_path, args, message):
     p = evshield("study", *args, "--out", str(tmp_path / "r"), cwd=tmp_path)
     assert p.returncode == 2 and message in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+
+def _bad_grid(tmp_path, change):
+    """The NPCC case file with one change, written beside a scenario that runs it."""
+    import yaml
+
+    from offline_synthesis.case_spec import load_case_spec
+    src = load_case_spec("npcc").source
+    data = yaml.safe_load(src.read_text())
+    data["andes_case"], data["dyr"] = "andes:npcc/npcc.raw", "andes:npcc/npcc_full.dyr"
+    data["linear_model"] = str(src.parent / "npcc_linear.npz")
+    change(data, tmp_path)
+    (tmp_path / "grid.yaml").write_text(yaml.safe_dump(data))
+    return tmp_path / "grid.yaml"
+
+
+def _foobar_dyr(d, tmp_path):
+    from offline_synthesis.case_spec import load_case_spec
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(load_case_spec("npcc").dyr.read_text() + "     21 'FOOBAR' 1  1.0 2.0 /\n")
+    d["dyr"] = str(dyr)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d, t: d.update(attack_buses=[78, 9999]), "attack_buses: bus 9999 is not a load bus"),
+    (lambda d, t: d["loads_mw"].update({9999: 5.0}), "no bus 9999 in npcc.raw"),
+    (_foobar_dyr, "bad.dyr: ANDES does not support model FOOBAR"),
+], ids=["unknown-bus", "load-without-bus", "unknown-model"])
+def test_a_bad_case_file_is_one_line_and_exit_2(tmp_path, change, message):
+    grid = _bad_grid(tmp_path, change)
+    for args in (("model", "--case", str(grid)),
+                 ("synthesize", "--controller", "mixed", "--case", str(grid), "--out", "g")):
+        p = evshield(*args, cwd=tmp_path)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+        assert message in lines[-1] and not any(ln.startswith("  File") for ln in lines), p.stderr

@@ -34,5 +34,9 @@ ev_buses: [11, 31, 35, 41, 47, 51, 53, 55, 59, 78, 80, 91, 97, 110, 119, 120, 12
 fleet:
   total_mw: 5585.0                    # New England's share (2064 MW per 6150 MW of load) of these buses' load
   split: by_load
-attack_mw: 3600.0                     # attacks 1-3: 13 % of the net load, as New England's 800 MW
+# attacks 1-3: 2000 MW (7.2 % of the net load) over the four attack buses. New England's 13 %
+# (the paper's 800 MW) collapses this grid without mitigation: measured on the nonlinear plant, a
+# step of 2800 MW on these buses loses synchronism within 10 s (README.md); 2000 MW is the largest
+# tested step it rides through
+attack_mw: 2000.0
 attack_buses: [78, 91, 131, 55]       # the four largest loads, four areas (3, 4, 6, 2)

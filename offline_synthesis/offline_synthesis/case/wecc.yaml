@@ -35,5 +35,9 @@ ev_buses: [1, 4, 30, 33, 43, 58, 65, 70, 74, 75, 77, 79, 118, 138, 140, 144, 149
 fleet:
   total_mw: 17595.0                    # New England's share (2064 MW per 6150 MW of load) of these buses' load
   split: by_load
-attack_mw: 7900.0                     # attacks 1-3: 13 % of the net load, as New England's 800 MW
+# attacks 1-3: 2200 MW (3.6 % of the net load) over the four attack buses. New England's 13 %
+# (the paper's 800 MW) collapses this grid without mitigation: measured on the nonlinear plant, a
+# step of 3000 MW on these buses loses synchronism within 10 s (README.md); 2200 MW is the largest
+# tested step it rides through
+attack_mw: 2200.0
 attack_buses: [118, 79, 140, 30]      # the largest loads: areas 3, 1, 2 and the next of area 1
