@@ -150,3 +150,22 @@ def test_schema_markdown_lists_every_key():
     md = scn.schema_markdown()
     for f in scn.FIELDS:
         assert f"`{f.path}`" in md
+
+
+def test_a_scenario_on_another_grid_gives_every_node_its_channels(tmp_path):
+    from offline_synthesis.case_spec import load_case_spec
+    npcc = load_case_spec("npcc")
+    sc = scn.from_dict({"plant": {"type": "andes", "case": "npcc"}, "attack": {"magnitude_mw": 2000.0}})
+    assert sc.attack_buses == list(npcc.attack_buses) and sc.fleet_mw == npcc.fleet_mw
+    assert sc.linear_model_path == npcc.linear_model
+    p = node_parameters(sc, tmp_path / "bag")
+    for role in ("grid_sim", "observer", "defender", "cms_ocpp_bridge"):
+        assert p[role]["ev_buses"] == list(npcc.ev_buses), role
+    for role in ("defender", "cms_ocpp_bridge"):
+        assert sum(p[role]["ev_capacity_mw"]) == pytest.approx(npcc.fleet_mw)
+    assert p["grid_sim"]["attack_buses"] == p["attacker"]["attack_buses"] == list(npcc.attack_buses)
+    assert p["recorder"]["case_hash"] == npcc.digest() == p["observer"]["expected_case_hash"]
+    with pytest.raises(scn.ScenarioError, match="attack.buses: bus 4 is not a load bus of the npcc"):
+        scn.from_dict({"plant": {"case": "npcc"}, "attack": {"buses": [4, 78]}})
+    with pytest.raises(scn.ScenarioError, match="plant.case: .*grid case not found"):
+        scn.from_dict({"plant": {"case": "nowhere.xlsx"}}, tmp_path / "s.yaml", tmp_path)
