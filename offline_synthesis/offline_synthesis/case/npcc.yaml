@@ -37,6 +37,6 @@ fleet:
 # attacks 1-3: 2000 MW (7.2 % of the net load) over the four attack buses. New England's 13 %
 # (the paper's 800 MW) collapses this grid without mitigation: measured on the nonlinear plant, a
 # step of 2800 MW on these buses loses synchronism within 10 s (README.md); 2000 MW is the largest
-# tested step it rides through
+# tested step it rides through for 10 s (undefended, it loses a machine at 21 s)
 attack_mw: 2000.0
 attack_buses: [78, 91, 131, 55]       # the four largest loads, four areas (3, 4, 6, 2)
