@@ -352,7 +352,8 @@ def resolve_case(case=None) -> CaseSpec:
 
     ``None`` or ``''``: New England; a packaged name (:data:`PACKAGED`) or a case file
     (``.yaml`` / ``.yml``): that spec; a :class:`CaseSpec`: itself; any other existing file: an
-    ANDES case of the New England grid (its bus lists), e.g. ``ieee39_static_exciters.xlsx``.
+    ANDES case of the New England grid (its bus lists and, as every scenario's default
+    ``plant.model`` before case files, its linear model), e.g. ``ieee39_op8214.xlsx``.
 
     Raises
     ------
@@ -370,8 +371,7 @@ def resolve_case(case=None) -> CaseSpec:
     if not p.is_file():
         raise CaseError(f"grid case not found: {text} (a case name: {', '.join(PACKAGED)}; "
                         "a case file .yaml; or an ANDES case file of the New England grid)")
-    return dataclasses.replace(NEW_ENGLAND, andes_case=p.resolve(), linear_model=None,
-                               checked=False)
+    return dataclasses.replace(NEW_ENGLAND, andes_case=p.resolve(), checked=False)
 
 
 #: The project's default grid.
