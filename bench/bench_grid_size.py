@@ -8,9 +8,9 @@ Per grid (its packaged case file, offline_synthesis/case/<grid>.yaml):
 * ANDES load (case file, raw/dyr or xlsx, changes, EV and attack loads added), power flow and
   linearization, and the full model's size;
 * balanced truncation to each of ``--orders``;
-* robust mixed H2/Hinf synthesis (the LMIs, AUTO solver) at each of ``--synthesis-orders``,
-  then the independent verification of that gain with the LQR observer of the pipeline
-  (verification failures are reported, not raised);
+* the robust mixed H2/Hinf design of ``evshield synthesize`` (``pipeline.design_controller``,
+  default weights) at each of ``--synthesis-orders``: its LMI solve and its independent
+  verification (a failed verification is reported, not raised);
 * the nonlinear plant's step per 10 ms frame (300 frames, a 50 MW load step at frame 50);
 * one lock-step run of the whole graph (the grid's attack 1, 30 s, no unmitigated twin): its
   real-time factor, the recorder's MB per wall second and the bag's MB per simulated minute.
@@ -28,11 +28,10 @@ import numpy as np
 from _common import REPO, run
 
 from offline_synthesis.case_spec import load_case_spec
+from offline_synthesis.errors import SynthesisError
 from offline_synthesis.grid import GridCase
-from offline_synthesis.lmi import SynthesisOptions, synthesize
-from offline_synthesis.observer import lqr_observer
+from offline_synthesis.pipeline import design_controller
 from offline_synthesis.reduction import balanced_truncation
-from offline_synthesis.verify import verify_gain
 
 GAINS = REPO / "offline_synthesis" / "offline_synthesis" / "gains"
 #: Gain file of each grid (the graph run); New England's is the project's default.
@@ -57,22 +56,19 @@ def offline(name: str, orders, synth_orders, say) -> dict:
                    f"{model.n_inputs} EV + {model.Bd.shape[1]} attack inputs, {model.n_outputs} outputs")
     for r in sorted(set(orders) | set(synth_orders)):
         say(f"{name}: reduction to {r}")
-        red, row[f"reduce{r}_s"] = _timed(balanced_truncation, model, r)
+        _, row[f"reduce{r}_s"] = _timed(balanced_truncation, model, r)
         if r not in synth_orders:
             continue
-        say(f"{name}: robust mixed synthesis at order {r}")
-        rm = red.reduced
+        say(f"{name}: robust mixed design at order {r} (the pipeline of evshield synthesize)")
         try:
-            res, t = _timed(synthesize, rm, "mixed", True, SynthesisOptions())
-        except Exception as exc:                      # noqa: BLE001 - reported in the table
-            row[f"synth{r}_s"], row[f"verify{r}"] = f"failed ({type(exc).__name__})", "-"
+            gain = design_controller(model, "mixed", True, order=r, case_hash=grid.case_hash,
+                                     pmu_noise_hz=PMU_NOISE_HZ, margins=False)
+        except SynthesisError as exc:                 # reported in the table
+            row[f"synth{r}_s"], row[f"verify{r}"] = "-", f"FAILED: {str(exc)[:80]}"
             continue
-        row[f"synth{r}_s"] = f"{t:.1f} ({res.solver})"
-        L = lqr_observer(rm.A, rm.C, np.eye(r), PMU_NOISE_HZ**2 * np.eye(rm.n_outputs))
-        say(f"{name}: verification at order {r}")
-        ver, tv = _timed(verify_gain, rm, res.K, res, full_model=model, L=L, frame_period_s=0.01,
-                         n_draws=200, seed=0)
-        row[f"verify{r}"] = f"{tv:.1f} ({'passed' if ver.passed else 'FAILED: ' + ver.failures[0][:60]})"
+        t = gain.extra["timings_s"]
+        row[f"synth{r}_s"] = f"{t['synthesis_s']:.1f} ({gain.solver})"
+        row[f"verify{r}"] = f"{t['verification_s']:.1f} (passed)"
     say(f"{name}: plant steps")
     g = GridCase(name)
     g.init()

@@ -17,7 +17,8 @@ def progress(msg: str) -> None:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("model", help="linearize a grid; print modes and Hankel singular values")
-    p.add_argument("--case", default=None, help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
+    p.add_argument("--case", default=None,
+                   help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
                         "or an ANDES case file of the New England grid (default: new_england)")
     p.add_argument("--order", type=int, default=30, help="order of the balanced truncation reported")
     p.add_argument("--save", default=None, metavar="PATH",

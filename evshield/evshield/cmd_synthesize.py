@@ -64,7 +64,8 @@ def add_parser(sub) -> None:
     p.add_argument("--weights", default=None, metavar="LIST",
                    help="comma-separated r_rel values for --tune (default 0.1,0.05,0.03,0.025,0.02,"
                         "0.015,0.01)")
-    p.add_argument("--case", default=None, help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
+    p.add_argument("--case", default=None,
+                   help="the grid: a case name (new_england, npcc, wecc), a case file (.yaml), "
                         "or an ANDES case file of the New England grid (default: new_england)")
     p.add_argument("--out", required=True, metavar="PATH",
                    help="gain file stem (writes PATH.npz and PATH.json); with --all-robust: a folder")

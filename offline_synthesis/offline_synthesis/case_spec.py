@@ -14,6 +14,8 @@ Units: MW.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import logging
 from importlib import resources
 from pathlib import Path
 
@@ -91,24 +93,11 @@ class CaseSpec:
     def load_buses(self) -> tuple:
         return tuple(self.loads_mw)
 
-    @property
-    def total_load_mw(self) -> float:
-        """Net active load of the case, MW."""
-        return float(sum(self.loads_mw.values()))
-
     def digest(self, pss: bool | None = None, ev_buses=None) -> str:
-        """SHA-256 (hex) of what a controller depends on: the ANDES case's bytes (and its dyr
-        and changes, where there are any), the PSS flag and the EV buses (default: this spec's)."""
-        import hashlib
-
-        h = hashlib.sha256(self.andes_case.read_bytes())
-        if self.dyr is not None or self.changes:
-            h.update(self.dyr.read_bytes() if self.dyr is not None else b"")
-            h.update(repr([dataclasses.astuple(c) for c in self.changes]).encode())
-        pss = self.pss if pss is None else pss
-        buses = self.ev_buses if ev_buses is None else ev_buses
-        h.update(repr((bool(pss), tuple(map(int, buses)))).encode())
-        return h.hexdigest()
+        """:func:`case_digest` of this case (default: its PSS flag and EV buses)."""
+        return case_digest(self.andes_case, pss=self.pss if pss is None else pss,
+                           ev_buses=self.ev_buses if ev_buses is None else ev_buses,
+                           dyr=self.dyr, changes=self.changes)
 
     def load_andes(self):
         """The ANDES system of this case, loaded with ``setup=False``, changes applied.
@@ -121,7 +110,6 @@ class CaseSpec:
         """
         import contextlib
         import io
-        import logging
 
         import andes
 
@@ -206,7 +194,22 @@ class CaseSpec:
                             f"{self.andes_case.name} is not listed")
 
 
-class _Unsupported(__import__("logging").Handler):
+def case_digest(case_path, *, pss: bool, ev_buses, dyr=None, changes=()) -> str:
+    """SHA-256 (hex) of what a controller depends on: the ANDES case file's bytes (with its
+    dyr and parameter changes, where there are any), the PSS flag and the EV buses.
+
+    Gain files and bags record it.  The attacked buses are not part of it: they change the
+    disturbance input, not the plant the gain was designed for.
+    """
+    h = hashlib.sha256(Path(case_path).read_bytes())
+    if dyr is not None or changes:
+        h.update(Path(dyr).read_bytes() if dyr is not None else b"")
+        h.update(repr([dataclasses.astuple(c) for c in changes]).encode())
+    h.update(repr((bool(pss), tuple(map(int, ev_buses)))).encode())
+    return h.hexdigest()
+
+
+class _Unsupported(logging.Handler):
     """Collects the models ANDES's PSS/E reader skips ('Models not yet supported: ...')."""
 
     def __init__(self):
@@ -377,5 +380,5 @@ def resolve_case(case=None) -> CaseSpec:
 #: The project's default grid.
 NEW_ENGLAND = load_case_spec("new_england")
 
-__all__ = ["CaseSpec", "Change", "NEW_ENGLAND", "load_case_spec", "parse_case_spec",
+__all__ = ["CaseSpec", "Change", "case_digest", "NEW_ENGLAND", "load_case_spec", "parse_case_spec",
            "resolve_case", "PACKAGED"]

@@ -16,14 +16,13 @@ the 100 MVA system base; conversions happen here and nowhere else.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import logging
 from pathlib import Path
 
 import numpy as np
 
-from .case_spec import NEW_ENGLAND, resolve_case
+from .case_spec import NEW_ENGLAND, case_digest, resolve_case  # noqa: F401 (case_digest: API)
 from .errors import CaseError, DimensionError
 from .linear import LinearModel
 
@@ -51,18 +50,6 @@ DEFAULT_CASE = NEW_ENGLAND.andes_case
 def _quiet():
     """Context manager silencing ANDES's prints and progress bars."""
     return contextlib.redirect_stdout(io.StringIO())
-
-
-def case_digest(case_path: str | Path, *, pss: bool, ev_buses) -> str:
-    """SHA-256 (hex) of a case file's bytes, the PSS flag and the EV buses.
-
-    What a controller depends on; gain files record it.  The attacked buses
-    are not part of it: they change the disturbance input, not the plant the
-    gain was designed for.
-    """
-    h = hashlib.sha256(Path(case_path).read_bytes())
-    h.update(repr((bool(pss), tuple(map(int, ev_buses)))).encode())
-    return h.hexdigest()
 
 
 def generator_names(buses) -> tuple[str, ...]:
