@@ -26,8 +26,9 @@ def add_parser(sub) -> None:
     p.add_argument("--only", nargs="*", default=None, metavar="KEY", help="run only these rows")
     p.add_argument("--case", default=None, metavar="GRID",
                    help="cases: the rows of one grid only: new_england (the ANDES ieee39_full "
-                        "case) or static_exciters (issue 13's case; rows se_*); default both; "
-                        "with --quick, that grid's counterpart of the quick subset")
+                        "case), static_exciters (issue 13's case; rows se_*), npcc or wecc "
+                        "(issue 12; rows npcc_*, wecc_*); default the first two; with --quick, "
+                        "that grid's counterpart of the quick subset")
     p.add_argument("--base", default="scenarios/cases/base.yaml",
                    help="the common scenario the rows override (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress line")
@@ -123,7 +124,7 @@ def select_rows(which: str, case: str | None, quick: bool, only: list[str] | Non
     from . import studies as st
 
     if which == "cases":
-        grids = (case,) if case else tuple(st.GRIDS)
+        grids = (case,) if case else st.DEFAULT_GRIDS
         cases = st.case_list(grids)
         subset = [st.GRIDS[g].key_prefix + k for g in (grids if case else ("new_england",))
                   for k in st.QUICK]

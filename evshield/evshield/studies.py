@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from offline_synthesis.case_spec import NEW_ENGLAND
+from offline_synthesis.case_spec import NEW_ENGLAND, resolve_case
 
 from . import scenario as scn
 
@@ -29,23 +29,29 @@ from evshield_base.contract import EV_BUSES, default_ev_capacity_mw
 
 ATTACK_BUSES = list(NEW_ENGLAND.attack_buses)
 ATTACK4_BUSES = list(NEW_ENGLAND.attack4_buses)
-ATTACK4_LOADS_MW = [NEW_ENGLAND.loads_mw[b] for b in ATTACK4_BUSES]
-ATTACK4_MW = NEW_ENGLAND.attack4_mw                          # 395.96 MW, as in the paper
-ATTACK_MW = NEW_ENGLAND.attack_mw                            # 800 MW
 
 #: Robust mixed mitigation goals per attack: (max, mean) |Δf| reduction against the unmitigated
 #: run, %, as the case-study checks judge them (the paper eliminates every attack).
 REDUCTION_GOALS_PCT = {1: (95, 97), 2: (95, 97), 3: (97, 97), 4: (97, 97)}
+ATTACK_TYPES = {1: "static", 2: "switching", 3: "dynamic", 4: "dynamic"}
 
-#: Attack sections of the scenarios: attacks 1-4 of the paper.
-ATTACKS = {
-    1: {"type": "static", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
-    2: {"type": "switching", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
-    3: {"type": "dynamic", "magnitude_mw": ATTACK_MW, "buses": ATTACK_BUSES},
-    4: {"type": "dynamic", "magnitude_mw": ATTACK4_MW, "buses": ATTACK4_BUSES},
-}
-#: Extra attacker parameters per attack (attack 4: split by load, eigenvalues further right).
-ATTACKER_PARAMS = {3: {"lambda_att": 0.3}, 4: {"lambda_att": 0.5, "weights": ATTACK4_LOADS_MW}}
+
+def attacks_of(case) -> tuple[dict, dict]:
+    """Attacks 1-4 of the paper on the grid ``case`` (a CaseSpec): the scenario attack sections
+    (1-3: ``attack_mw`` over ``attack_buses``; 4: ``attack4_mw`` over ``attack4_buses``) and the
+    extra attacker parameters (attack 4: split by load, eigenvalues further right)."""
+    sections = {n: {"type": ATTACK_TYPES[n], "magnitude_mw": case.attack_mw,
+                    "buses": list(case.attack_buses)} for n in (1, 2, 3)}
+    sections[4] = {"type": "dynamic", "magnitude_mw": case.attack4_mw,
+                   "buses": list(case.attack4_buses)}
+    params = {3: {"lambda_att": 0.3},
+              4: {"lambda_att": 0.5, "weights": [case.loads_mw[b] for b in case.attack4_buses]}}
+    return sections, params
+
+
+#: Attack sections of the scenarios: attacks 1-4 of the paper on New England (800 MW; attack 4
+#: 395.96 MW, as in the paper), and their extra attacker parameters.
+ATTACKS, ATTACKER_PARAMS = attacks_of(NEW_ENGLAND)
 #: The estimator attack, beyond the paper (attacker_node 'dynamic_estimator'): its own observer
 #: closed with its gain has an eigenvalue at +0.209 1/s, which no feedback defender can move.
 ESTIMATOR_ATTACK = {"attack": {"type": "dynamic_estimator", "magnitude_mw": 800.0,
@@ -70,11 +76,13 @@ class Grid:
     key_prefix: str = ""
     short: str = ""          # what its rows' labels start with ('' for New England)
     attacker: dict = dataclasses.field(default_factory=dict)   # attack n -> attacker parameters
+    case: str = "new_england"   # the case file whose attack buses and sizes its rows use
 
 
 #: The grids of ``evshield study cases`` (``--case`` picks one): the ANDES New England case,
-#: and the one with fast static exciters, typical governors and retuned PSS (issue 13,
-#: ``offline_synthesis/case/README.md``), on which only the robust mixed gain is synthesized.
+#: the one with fast static exciters, typical governors and retuned PSS (issue 13,
+#: ``offline_synthesis/case/README.md``), and NPCC and WECC (issue 12); on all but New England
+#: only the robust mixed gain is synthesized.
 GRIDS = {
     "new_england": Grid("New England, ANDES ieee39_full (IEEEX1 exciters)", {}),
     "static_exciters": Grid(
@@ -86,7 +94,16 @@ GRIDS = {
         # untargeted one unstable (the design refuses that: +0.478 1/s with the inter-area
         # modes as targets): it targets the cheapest, the 0.711 Hz inter-area mode
         {4: {"target_modes": "1"}}),
+    # the bigger grids (issue 12): each with its own attack buses and size (case file), its own
+    # gain, and the frequency-feedback attacks on the most cheaply moved swing mode (with the
+    # inter-area modes as targets the design pulls an untargeted mode unstable on both)
+    **{name: Grid(label, {"plant": {"case": name}}, f"_{name}", f"{name}_", short,
+                  {3: {"target_modes": "1"}, 4: {"target_modes": "1"}}, name)
+       for name, label, short in (("npcc", "NPCC 140-bus (IEEEX1, TGOV1)", "NPCC"),
+                                  ("wecc", "WECC 179-bus (IEEEG1, IEEEST)", "WECC"))},
 }
+#: The grids of ``evshield study cases`` (and ``study all``) unless ``--case`` names another.
+DEFAULT_GRIDS = ("new_england", "static_exciters")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,8 +130,11 @@ class Case:
     grid: str = "new_england"
 
 
-def _attack(n: int) -> dict:
-    return {"attack": dict(ATTACKS[n]), "nodes": {"attacker": dict(ATTACKER_PARAMS.get(n, {}))}}
+def _attack(n: int, case: str = "new_england") -> dict:
+    """Attack ``n`` of the paper on the grid of the case file ``case`` (scenario overrides)."""
+    sections, params = (ATTACKS, ATTACKER_PARAMS) if case == "new_england" else \
+        attacks_of(resolve_case(case))
+    return {"attack": dict(sections[n]), "nodes": {"attacker": dict(params.get(n, {}))}}
 
 
 def _no_ev(buses) -> dict:
@@ -143,7 +163,7 @@ def _ctl(name: str | None, grid: str = "new_england") -> dict:
                                                          f"{name}_robust{GRIDS[grid].gain_suffix}"}}
 
 
-def case_list(grids=tuple(GRIDS)) -> list[Case]:
+def case_list(grids=DEFAULT_GRIDS) -> list[Case]:
     """Every row of ``evshield study cases`` on ``grids`` (keys of :data:`GRIDS`)."""
     rows = new_england_case_list() if "new_england" in grids else []
     for g in grids:
@@ -156,14 +176,16 @@ def grid_case_list(grid: str) -> list[Case]:
     """Case studies 1, 2 and 4 on another grid: attacks 1-3 without PSS, attacks 1-4 with PSS
     without mitigation and with its robust mixed gain (paper sections 4.2, 4.3, 4.5)."""
     gr = GRIDS[grid]
-    at = lambda n: _merge(gr.values, _attack(n),  # noqa: E731
+    at = lambda n: _merge(gr.values, _attack(n, gr.case),  # noqa: E731
                           {"nodes": {"attacker": gr.attacker[n]}} if n in gr.attacker else {})
     on = f"{gr.short}: " if gr.short else ""
+    # without mitigation the observer still runs, on the grid's own gain file (its channels)
+    off = _merge(_ctl("mixed", grid), _ctl(None))
     rows = [Case(f"{gr.key_prefix}cs1_a{n}", "CS1", f"{on}attack {n}, no PSS, no mitigation",
-                 _merge(at(n), {"plant": {"pss": False}}, _ctl(None)), grid=grid,
+                 _merge(at(n), {"plant": {"pss": False}}, off), grid=grid,
                  paper=PAPER[("CS1", n)]) for n in (1, 2, 3)]
     rows += [Case(f"{gr.key_prefix}cs2_a{n}", "CS2" if n < 4 else "CS4",
-                  f"{on}attack {n}, PSS, no mitigation", _merge(at(n), _ctl(None)), grid=grid,
+                  f"{on}attack {n}, PSS, no mitigation", _merge(at(n), off), grid=grid,
                   paper=PAPER.get(("CS2", n), PAPER.get(("nomit", n), ""))) for n in (1, 2, 3, 4)]
     rows += [Case(f"{gr.key_prefix}cs4_mixed_a{n}", "CS4", f"{on}attack {n}, robust mixed",
                   _merge(at(n), _ctl("mixed", grid)), f"{gr.key_prefix}cs2_a{n}",
@@ -378,7 +400,9 @@ def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 6
     values = _merge(base, GRIDS[grid].values, {"name": "recon", "duration_s": recon_s + 1.5,
                            "compare_no_mitigation": False, "controller": {"enabled": False},
                            "attack": {"type": "switching", "start_s": recon_s + 1.0,
-                                      "freq_hz": 0.0, "magnitude_mw": 800.0},
+                                      "freq_hz": 0.0,
+                                      "magnitude_mw": _attack(2, GRIDS[grid].case)["attack"]
+                                      ["magnitude_mw"]},
                            "nodes": {"attacker": {"recon_s": recon_s}}})
     sc = scn.from_dict(values, base_dir=out_dir)
     run_dir = out_dir / ("recon" if grid == "new_england" else f"recon_{grid}")

@@ -602,12 +602,10 @@ def _model_switching_hz(grid: str = "new_england") -> float:
     from offline_synthesis.linear import LinearModel
     from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 
-    from offline_synthesis.case_spec import NEW_ENGLAND
+    from . import scenario as scn
 
-    from .scenario import default, resolve_path
-
-    path = st.GRIDS[grid].values.get("plant", {}).get("model", default("plant.model"))
-    model = LinearModel.load(resolve_path(path, Path(".")) if path else NEW_ENGLAND.linear_model)
+    sc = scn.from_dict(st.GRIDS[grid].values, base_dir=Path("."))
+    model = LinearModel.load(sc.linear_model_path)
     mode = inter_area_mode(electromechanical_modes(model))
     if mode is None:
         raise RuntimeError("the linear model has no inter-area mode")

@@ -162,3 +162,18 @@ def test_link_rows_are_judged_against_their_own_no_network_rows():
         assert v["controller"]["gain_file"] == st.SLOW_GAIN     # the observer's too, unmitigated
     assert rows["d_lin_mixed_rt_20ms"].baseline == "d_lin_nomit_20ms"
     assert rows["d_lin_mixed_rt"].values["ros"]["mode"] == "realtime"
+
+
+@pytest.mark.parametrize("grid", ["npcc", "wecc"])
+def test_the_bigger_grids_rows_use_their_own_case_gain_and_attacks(grid):
+    from offline_synthesis.case_spec import load_case_spec
+    from evshield.cmd_study import select_rows
+    spec = load_case_spec(grid)
+    rows = select_rows("cases", grid, True, None)
+    assert {r.key for r in rows} == {f"{grid}_{k}" for k in st.QUICK}
+    for r in rows:
+        sc = scn.from_dict(_merge(BASE, r.values), base_dir=Path("."))
+        assert sc.case.name == grid and sc.attack_buses == list(spec.attack_buses)
+        assert sc["attack.magnitude_mw"] == spec.attack_mw
+        assert Path(sc["controller.gain_file"]).name == f"mixed_robust_{grid}"   # mitigated or not
+    assert grid not in {r.grid for r in st.case_list()}          # not in the default study
