@@ -145,7 +145,8 @@ def test_synthesize_bad_options_fail_before_andes(tmp_path, args, message):
 
 
 @pytest.mark.parametrize("args, message", [
-    (("cases", "--case", "wecc"), "--case: unknown grid 'wecc'; grids are new_england, static_exciters"),
+    (("cases", "--case", "ercot"),
+     "--case: unknown grid 'ercot'; grids are new_england, static_exciters, npcc, wecc"),
     (("delays", "--case", "new_england"), "--case is for 'study cases'"),
 ], ids=["unknown-grid", "not-cases"])
 def test_study_bad_case(tmp_path, args, message):
