@@ -60,5 +60,7 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     ap.add_argument("--duration", type=float, default=duration_s)
     ap.add_argument("--domain-id", type=int, default=domain_id)
     ap.add_argument("--gain-file")
+    ap.add_argument("--priority", choices=("fifo", "normal"), default="fifo",
+                    help="ros.priority of the run (default fifo: SCHED_FIFO for the chain)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
     return ap

@@ -33,7 +33,8 @@ def main() -> int:
     rows, traces = [], []
     for i, (label, delays, timing) in enumerate(cases):
         sc = {"name": f"bench-delay-{i}", "duration_s": a.duration, "compare_no_mitigation": False,
-              "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0},
+              "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0,
+                  "priority": a.priority},
               "plant": {"type": a.plant, "input_timing": timing},
               "controller": {"gain_file": gain_file(a.gain_file), "always_engaged": True},
               "attack": {"type": "dynamic", "start_s": 5.0, "magnitude_mw": 800.0},

@@ -105,7 +105,8 @@ class Client(threading.Thread):
 
 def scenario(a, tag: str) -> dict:
     return {"name": f"bench-live-{tag}", "duration_s": a.duration,
-            "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0},
+            "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0,
+                  "priority": a.priority},
             "plant": {"type": "linear", "model": str(LINEAR_MODEL)},
             "controller": {"gain_file": gain_file(a.gain_file)},
             "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}

@@ -115,7 +115,8 @@ def main() -> int:
     trace_dir = out / "trace"
     trace_dir.mkdir(parents=True, exist_ok=True)
     sc = {"name": "bench-profile", "duration_s": a.duration, "compare_no_mitigation": False,
-          "ros": {"domain_id": a.domain_id, "mode": a.mode, "startup_timeout_s": 180.0},
+          "ros": {"domain_id": a.domain_id, "mode": a.mode, "startup_timeout_s": 180.0,
+                  "priority": a.priority},
           "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
           "controller": {"gain_file": gain_file(a.gain_file)},
           "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}

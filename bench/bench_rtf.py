@@ -20,7 +20,8 @@ def main() -> int:
     ap = run_arguments(__doc__, plant="andes", duration_s=30.0, domain_id=60)
     a = ap.parse_args()
     sc = {"name": f"bench-rtf-{a.plant}", "duration_s": a.duration,
-          "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0},
+          "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0,
+                  "priority": a.priority},
           "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
           "controller": {"gain_file": gain_file(a.gain_file)},
           "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}

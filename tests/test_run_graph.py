@@ -69,6 +69,12 @@ def test_run_folder_holds_bag_metrics_plot_and_logs(static_run):
         assert (run_dir / name).exists(), name
     m = json.loads((run_dir / "metrics.json").read_text())
     assert [g["name"] for g in m["generators"]] == [f"G{i}" for i in range(30, 40)]
+    # ros.priority fifo (the default): the chain's scheduling is on record, the recorder's normal
+    prio = json.loads((run_dir / "run.json").read_text())["cpu_priority"]
+    assert prio["recorder"] == "normal"
+    assert set(prio) == {"recorder", "grid_sim", "observer", "defender", "cms_ocpp_bridge", "attacker"}
+    assert len({prio[r] for r in prio if r != "recorder"}) == 1
+    assert prio["grid_sim"] in ("SCHED_FIFO 10", "normal")
     assert m["ev"]["peak_mw"] > 0 and m["ev"]["energy_mwh"] > 0
     bag = Bag(run_dir / "bag")
     for topic in contract.TOPICS:

@@ -79,21 +79,43 @@ class NodeSpec:
     name : str          label used in messages and the log file name
     argv : list of str  full command line
     ros_node : str      the ROS node name it creates (for graph checks)
+    priority : str      CPU scheduling of the process, one of :data:`PRIORITIES`
     """
 
     name: str
     argv: list[str]
     ros_node: str = ""
+    priority: str = "normal"
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Linux: the child gets SIGTERM if the launcher dies (PR_SET_PDEATHSIG), so a killed
-    launcher leaves no nodes behind (the recorder then closes its bag cleanly)."""
+PRIORITIES = ("fifo", "normal")
+"""CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at :data:`FIFO_PRIORITY`, set
+before ``exec`` so every thread (Fast DDS's receive threads, the executor) inherits it, where
+the launcher may (root or ``CAP_SYS_NICE``; else the process runs with the normal policy, and
+:meth:`NodeProcess.applied_priority` says so).  A real-time thread takes a core from normal
+threads at once when it wakes up, which is what each hop of the lock-step chain waits for
+(``bench/bench_profile.py``).  ``normal``: unchanged."""
+
+FIFO_PRIORITY = 10
+"""``SCHED_FIFO`` priority of ``fifo`` processes: low among real-time priorities (1-99), so
+the kernel's own real-time threads come first; the kernel's real-time throttling (95 % of
+each second by default) still leaves every core to normal processes for a while each second."""
+
+
+def _child_setup(priority: str) -> None:  # pragma: no cover - runs in the child before exec
+    """In the child before ``exec``: SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
+    a killed launcher leaves no nodes behind and the recorder closes its bag cleanly), and
+    the CPU ``priority`` (:data:`PRIORITIES`; not permitted: left as it is)."""
     try:
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
     except (OSError, AttributeError):
         pass
+    if priority == "fifo":
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+        except (OSError, AttributeError):
+            pass
 
 
 class NodeProcess:
@@ -115,7 +137,8 @@ class NodeProcess:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=self.env, start_new_session=True,
-                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                preexec_fn=((lambda: _child_setup(self.spec.priority))
+                            if sys.platform.startswith("linux") else None))
         except OSError as exc:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
         finally:
@@ -127,6 +150,21 @@ class NodeProcess:
 
     def poll(self) -> int | None:
         return self.proc.poll() if self.proc else None
+
+    def applied_priority(self) -> str:
+        """The scheduling the live process runs with: ``"SCHED_FIFO 10"``, ``"normal"``
+        (``SCHED_OTHER``), ``"SCHED_IDLE"``, ... ("" if it is not running)."""
+        if not self.alive():
+            return ""
+        try:
+            policy = os.sched_getscheduler(self.proc.pid)
+            prio = os.sched_getparam(self.proc.pid).sched_priority
+        except (OSError, AttributeError):
+            return ""
+        names = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR",
+                                               "SCHED_BATCH", "SCHED_IDLE") if hasattr(os, n)}
+        name = names.get(policy, f"policy {policy}")
+        return "normal" if name == "SCHED_OTHER" else (f"{name} {prio}" if prio else name)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

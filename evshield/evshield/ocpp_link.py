@@ -144,7 +144,8 @@ def prepare(sc, run_dir: Path, cms: dict, *, python: str = sys.executable) -> li
         _write_private(cfg, json.dumps(dict(base, stations=stations[k::n_proc]), indent=1))
         specs.append(NodeSpec(f"evcs_sim{k}" if n_proc > 1 else "evcs_sim",
                               [python, "-m", "evcs_sim", "--config", str(cfg.resolve()),
-                               "--report", str((run_dir / f"evcs-{k}.json").resolve())]))
+                               "--report", str((run_dir / f"evcs-{k}.json").resolve())],
+                              priority=sc["ros.priority"]))
     return specs
 
 

@@ -238,6 +238,10 @@ FIELDS: tuple[Field, ...] = (
     Field("ros.domain_id", 42, _int(0, 101), "ROS_DOMAIN_ID of the run"),
     Field("ros.mode", "lockstep", _choice("lockstep", "realtime"),
           "lockstep: the plant waits for every answer (deterministic); realtime: wall clock"),
+    Field("ros.priority", "fifo", _choice("fifo", "normal"),
+          "CPU scheduling of the control chain's processes (the five nodes, the charging "
+          "stations): fifo = SCHED_FIFO 10 where permitted (root or CAP_SYS_NICE; run.json "
+          "records what each got), normal = unchanged; the recorder always runs normal"),
     Field("ros.startup_timeout_s", 60.0, _num(0.0, 600.0, open_lo=True),
           "longest wait for the graph to connect, wall s"),
     Field("ros.failure_grace_s", 2.0, _num(0.0, 60.0),

@@ -362,7 +362,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         argv = (install_tree.node_argv(role, pfile, env) if from_install is not None else
                 [python, "-m", "evshield.noderun", NODE_MODULES[role],
                  "--ros-args", "--params-file", str(pfile)])
-        specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role]))
+        specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role],
+                              priority="normal" if role == "recorder" else sc["ros.priority"]))
     if live_port is not None:               # the Foxglove view (evshield.live), logs/live.log
         from .live import live_node_spec
         specs.append(live_node_spec(live_port, python=python))
@@ -470,6 +471,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         except Exception:  # noqa: BLE001 - best effort while shutting down
             pass
         cpu = cpu_seconds(group)
+        priority = {n.name: n.applied_priority() for n in group if n.alive()}
         exits = group.shutdown(SHUTDOWN_ORDER)
         graph.close()
         janitor.clean()
@@ -482,6 +484,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
         "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
+        "cpu_priority": priority,
         "argv": {n.name: n.spec.argv for n in group},
         "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
         "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),

@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from evshield.launcher import NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
+from evshield.launcher import (FIFO_PRIORITY, NodeSpec, ProcessGroup, ShmJanitor,
+                               describe_returncode, ros_env)
 
 GRACEFUL = ("import signal, sys, time\n"
             "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
@@ -44,6 +45,37 @@ def test_shutdown_escalates_and_reports(tmp_path):
     assert out == {"nice": "stopped by SIGINT", "stubborn": "killed (SIGKILL)"}
     assert "bye" in g["nice"].tail()
     assert not g.dead()          # asked to stop: not a failure
+
+
+def _may_use_fifo() -> bool:
+    """Can this process give a child SCHED_FIFO (root, CAP_SYS_NICE or an RLIMIT_RTPRIO)?"""
+    import resource
+
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= FIFO_PRIORITY
+
+
+def test_priority_is_set_before_exec_and_reported(tmp_path):
+    """A 'fifo' process and every thread it starts run SCHED_FIFO (where permitted, else
+    normal, and then that is what is reported); a 'normal' one keeps the normal policy."""
+    threads = ("import os, threading, time\n"
+               "t = threading.Thread(target=lambda: print('thread', os.sched_getscheduler(0), "
+               "flush=True)); t.start(); t.join()\nprint('up', flush=True)\n"
+               "while True: time.sleep(0.01)\n")
+    g = ProcessGroup([NodeSpec("chain", [sys.executable, "-c", threads], priority="fifo"),
+                      NodeSpec("other", [sys.executable, "-c", threads])],
+                     tmp_path, dict(os.environ))
+    g.start()
+    try:
+        wait_for_line(g["chain"], "up")
+        wait_for_line(g["other"], "up")
+        fifo = _may_use_fifo()
+        assert g["chain"].applied_priority() == (f"SCHED_FIFO {FIFO_PRIORITY}" if fifo else "normal")
+        assert f"thread {os.SCHED_FIFO if fifo else os.SCHED_OTHER}" in g["chain"].tail()
+        assert g["other"].applied_priority() == "normal"
+        assert f"thread {os.SCHED_OTHER}" in g["other"].tail()
+    finally:
+        g.shutdown(sigint_s=0.5, sigterm_s=0.5)
+    assert g["chain"].applied_priority() == ""      # not running: nothing to report
 
 
 def test_dead_node_is_described_with_its_log(tmp_path):
