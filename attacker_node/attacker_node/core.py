@@ -21,8 +21,10 @@ import numpy as np
 
 from evshield_base.contract import ATTACK_BUSES, FRAME_PERIOD_S, NOMINAL_FREQ_HZ, NS_PER_S, s_to_ns
 
-from .dynamic import attack_step, design_dynamic_attack, design_frequency_feedback_attack
 from .recon import chirp_mw, estimate_response, square_wave_mw
+
+# The feedback attacks' designs (attacker_node.dynamic: scipy.optimize, offline_synthesis) are
+# imported where those attacks are built: a static attacker starts 1 s sooner without them.
 
 
 class AttackError(ValueError):
@@ -253,6 +255,8 @@ class FrequencyFeedbackStrategy(_FeedbackAttack):
                  kick_fraction: float = 0.1, stop_s: float = float("inf"),
                  frame_period_s: float = 0.01):
         super().__init__(buses)
+        from .dynamic import design_frequency_feedback_attack
+
         own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         try:
@@ -295,8 +299,11 @@ class DynamicAttackStrategy(_FeedbackAttack):
                  lambda_att: float = 0.2, n_modes: int = 3, kick_s: float = 0.1,
                  kick_fraction: float = 0.1, stop_s: float = float("inf")):
         super().__init__(buses)
+        from .dynamic import attack_step, design_dynamic_attack
+
         own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
+        self._attack_step = attack_step
         try:
             self.design = design_dynamic_attack(own, lambda_att=lambda_att, n_modes=n_modes)
         except (ValueError, RuntimeError) as exc:
@@ -306,7 +313,7 @@ class DynamicAttackStrategy(_FeedbackAttack):
     def answer(self, seq, stamp_ns, period_ns, f_hz):
         dt_s = period_ns / NS_PER_S
         if f_hz is not None and np.all(np.isfinite(f_hz)):
-            self.z, w = attack_step(self.design, self.z, np.asarray(f_hz) - NOMINAL_FREQ_HZ,
+            self.z, w = self._attack_step(self.design, self.z, np.asarray(f_hz) - NOMINAL_FREQ_HZ,
                                     self.w, dt_s, self.limit_mw)
         else:
             w = self.w

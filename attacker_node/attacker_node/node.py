@@ -23,7 +23,6 @@ from evshield_base import rosnode as ru
 from evshield_base.auth import Authenticator
 from evshield_base.faults import SeqGate
 from .core import PARAMS, strategy_from_params
-from .dynamic import estimator_attack_bound
 
 
 class AttackerNode(Node):
@@ -75,6 +74,8 @@ class AttackerNode(Node):
                 + f"; |K| {np.linalg.norm(des.K):.0f} MW/Hz (Frobenius), "
                   f"{np.linalg.norm(des.K, 2):.0f} MW/Hz (2-norm)")
         elif strategy == "dynamic_estimator":
+            from .dynamic import estimator_attack_bound
+
             eig = self.core.design.closed_loop_eigenvalues
             self.get_logger().info("estimator attack design: targeted eigenvalues " + ", ".join(
                 f"{e.real:.3f}{e.imag:+.3f}j" for e in eig if e.imag > 0)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.signal
 
 
 def chirp_mw(t_s, amplitude_mw: float, f0_hz: float = 0.1, f1_hz: float = 3.0,
@@ -78,6 +77,8 @@ def estimate_response(u_mw, y_hz, dt_s: float, band_hz=(0.2, 3.0),
     fs = 1.0 / dt_s
     nper = min(u.size, int(round(segment_s * fs)))
     y = y - y.mean(axis=0)
+    import scipy.signal      # here, not at import: a static attacker never needs it (0.5 s)
+
     f, Suu = scipy.signal.welch(u, fs=fs, nperseg=nper)
     gains, cohs = [], []
     for i in range(y.shape[1]):

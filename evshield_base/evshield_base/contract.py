@@ -283,7 +283,7 @@ class Topic:
 
 CLOCK = Topic(
     "/clock", "rosgraph_msgs/msg/Clock", QOS_CLOCK, "grid_sim", "any (use_sim_time), recorder",
-    "s (sim time)", "clock = frame stamp; one tick per PMU frame, published just before the frame.")
+    "s (sim time)", "clock = frame stamp; one tick per PMU frame, published just after the frame.")
 PMU = Topic(
     "/evshield/pmu", "sensor_msgs/msg/JointState", QOS_FRAME, "grid_sim",
     "observer, defender, cms_ocpp_bridge (answers frames whose command is missing), attacker, recorder", "Hz",

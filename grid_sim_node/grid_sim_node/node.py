@@ -304,7 +304,6 @@ class GridSimNode(Node):
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
         ru.trace("grid_pmu_out", seq)       # before packing and publishing: a hop includes them
-        self.pub_clock.publish(ct.pack_clock(self.core.t_ns, self._clock_msg))
         msg = ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg)
         if self.pmu_faults:
             out, on_time = self.pmu_faults.send(seq, msg)
@@ -316,6 +315,9 @@ class GridSimNode(Node):
         else:
             self.pub_pmu.publish(msg)
             self.core.counters.pmu_published += 1
+        # /clock after the frame: only the recorder reads it, and publishing it first held the
+        # frame back by 0.14 ms (bench/bench_profile.py)
+        self.pub_clock.publish(ct.pack_clock(self.core.t_ns, self._clock_msg))
         self._frame_sent = time.monotonic()
         if seq % self.status_every == 0:
             self.publish_status()
