@@ -89,10 +89,13 @@ class NodeSpec:
 
 
 PRIORITIES = ("fifo", "normal")
-"""CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at :data:`FIFO_PRIORITY`, set
-before ``exec`` so every thread (Fast DDS's receive threads, the executor) inherits it, where
-the launcher may (root or ``CAP_SYS_NICE``; else the process runs with the normal policy, and
-:meth:`NodeProcess.applied_priority` says so).  A real-time thread takes a core from normal
+"""CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at :data:`FIFO_PRIORITY` for
+the run: the process starts with the normal policy (its imports, the plant's ANDES set-up and
+the attack designs share the cores fairly with the recorder and the launcher, which a
+real-time start-up starved for seconds) and :meth:`NodeProcess.raise_priority` moves every
+thread it has (Fast DDS's receive threads, the executor) when the run starts.  That needs root
+or ``CAP_SYS_NICE``; without them the process stays normal, and
+:meth:`NodeProcess.applied_priority` says so.  A real-time thread takes a core from normal
 threads at once when it wakes up, which is what each hop of the lock-step chain waits for
 (``bench/bench_profile.py``).  ``normal``: unchanged."""
 
@@ -102,10 +105,15 @@ the kernel's own real-time threads come first; the kernel's real-time throttling
 each second by default) still leaves every core to normal processes for a while each second."""
 
 
+def _set_fifo(tid: int) -> None:
+    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+
+
 def _child_setup(priority: str) -> None:  # pragma: no cover - runs in the child before exec
     """In the child before ``exec``: SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
     a killed launcher leaves no nodes behind and the recorder closes its bag cleanly), and
-    the CPU ``priority`` (:data:`PRIORITIES`; not permitted: left as it is)."""
+    ``fifo`` (a node restarted while the run goes on comes back at the run's priority; not
+    permitted: left as it is)."""
     try:
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
@@ -113,7 +121,7 @@ def _child_setup(priority: str) -> None:  # pragma: no cover - runs in the child
         pass
     if priority == "fifo":
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+            _set_fifo(0)
         except (OSError, AttributeError):
             pass
 
@@ -130,14 +138,16 @@ class NodeProcess:
         self.expected_exit = False
 
     def start(self, append: bool = False) -> None:
-        """Start the process (``append``: a restart, its output goes on in the same log)."""
+        """Start the process (``append``: a restart, its output goes on in the same log, and
+        it starts at its ``fifo`` priority: the run is under way)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_path, "ab" if append else "wb")
+        priority = self.spec.priority if append else "normal"
         try:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=self.env, start_new_session=True,
-                preexec_fn=((lambda: _child_setup(self.spec.priority))
+                preexec_fn=((lambda: _child_setup(priority))
                             if sys.platform.startswith("linux") else None))
         except OSError as exc:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
@@ -150,6 +160,23 @@ class NodeProcess:
 
     def poll(self) -> int | None:
         return self.proc.poll() if self.proc else None
+
+    def raise_priority(self) -> None:
+        """Give every thread of the live process its spec's ``fifo`` priority (a no-op for
+        ``normal``, and where not permitted)."""
+        if self.spec.priority != "fifo" or not self.alive():
+            return
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{self.proc.pid}/task")]
+        except OSError:
+            tids = [self.proc.pid]
+        for tid in tids:
+            try:
+                _set_fifo(tid)
+            except ProcessLookupError:        # a thread that has just ended
+                continue
+            except (OSError, AttributeError):  # not permitted: the process stays normal
+                return
 
     def applied_priority(self) -> str:
         """The scheduling the live process runs with: ``"SCHED_FIFO 10"``, ``"normal"``

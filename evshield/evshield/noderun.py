@@ -3,9 +3,15 @@
 The launcher starts every node this way so that it needs neither the console
 scripts on ``PATH`` nor an installed workspace: the module only has to be
 importable (installed, or on ``PYTHONPATH`` during development).
+
+When ``main()`` has returned (the node has shut rclpy down and closed what it wrote), the
+process ends at once with its exit status, without the interpreter's teardown of every
+module: with ANDES loaded that teardown took 0.4 s, and the launcher waits for each node
+to end before it stops the recorder.
 """
 
 import importlib
+import os
 import sys
 
 
@@ -19,5 +25,11 @@ def main() -> int:
     return int(rc or 0)
 
 
+def _exit_now(rc: int) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_now(main())

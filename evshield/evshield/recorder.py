@@ -166,6 +166,14 @@ class RecorderNode(Node):
 
     def _make_callback(self, topic: str):
         write = self.writer.write
+        if topic == ct.RUN_STATUS.name:
+            # the plant's status comes after the frames it counts: report pmu_recorded at once,
+            # so the launcher's wait for the last frames (of a finished run) ends without
+            # waiting for the next diagnostics period
+            def status_callback(data: bytes) -> None:
+                write(topic, data, time.time_ns())
+                self.diag_callback()
+            return status_callback
         if topic not in SIGNED_TOPICS or not Authenticator(topic).enabled:
             def message_callback(data: bytes) -> None:
                 write(topic, data, time.time_ns())

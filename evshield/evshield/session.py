@@ -411,6 +411,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         graph.wait_state({"waiting", "running", "finished"}, sc["ros.startup_timeout_s"],
                          check_alive)
         prog.note(f"graph connected after {ready_s:.2f} s; starting")
+        for node in group:
+            node.raise_priority()
         graph.send("start")
         started = True
         t_start = time.monotonic()
@@ -472,7 +474,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
             pass
         cpu = cpu_seconds(group)
         priority = {n.name: n.applied_priority() for n in group if n.alive()}
-        exits = group.shutdown(SHUTDOWN_ORDER)
+        # a finished plant publishes nothing more: it stops with the others, the recorder last
+        exits = group.shutdown(SHUTDOWN_ORDER if graph.state != "finished" else SHUTDOWN_ORDER[-1:])
         graph.close()
         janitor.clean()
         if in_main:
@@ -509,7 +512,7 @@ RECORDER_DRAIN_S = 15.0
 
 def wait_for_recorder(graph: "RunGraph", group: ProcessGroup, timeout_s: float) -> bool:
     """Spin until the recorder reports (``pmu_recorded`` in its ``/diagnostics``, every
-    second) as many PMU messages as the plant published (``pmu_published`` of its last
+    second and at once when it records a run status) as many PMU messages as the plant published (``pmu_published`` of its last
     run status), so a recorder lagging behind a loaded machine is not stopped before the
     last frames reach it.  False if it has not caught up within ``timeout_s`` wall s, or
     there is nothing to wait for (no recorder running, no count)."""

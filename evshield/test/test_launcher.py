@@ -54,25 +54,42 @@ def _may_use_fifo() -> bool:
     return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= FIFO_PRIORITY
 
 
-def test_priority_is_set_before_exec_and_reported(tmp_path):
-    """A 'fifo' process and every thread it starts run SCHED_FIFO (where permitted, else
-    normal, and then that is what is reported); a 'normal' one keeps the normal policy."""
-    threads = ("import os, threading, time\n"
-               "t = threading.Thread(target=lambda: print('thread', os.sched_getscheduler(0), "
-               "flush=True)); t.start(); t.join()\nprint('up', flush=True)\n"
-               "while True: time.sleep(0.01)\n")
-    g = ProcessGroup([NodeSpec("chain", [sys.executable, "-c", threads], priority="fifo"),
-                      NodeSpec("other", [sys.executable, "-c", threads])],
+def test_priority_is_raised_for_the_run_and_reported(tmp_path):
+    """A 'fifo' process starts normal (its set-up shares the cores fairly); raise_priority
+    moves every thread it has to SCHED_FIFO (where permitted, else it stays normal and that is
+    what is reported), and a restart comes back at SCHED_FIFO from its exec; a 'normal' one
+    keeps the normal policy throughout."""
+    prog = ("import threading, time\n"
+            "threading.Thread(target=time.sleep, args=(3600,), daemon=True).start()\n"
+            "print('up', flush=True)\n"
+            "while True: time.sleep(0.01)\n")
+    g = ProcessGroup([NodeSpec("chain", [sys.executable, "-c", prog], priority="fifo"),
+                      NodeSpec("other", [sys.executable, "-c", prog])],
                      tmp_path, dict(os.environ))
+    fifo = _may_use_fifo()
+    want = f"SCHED_FIFO {FIFO_PRIORITY}" if fifo else "normal"
+
+    def policies(node):
+        tids = [int(t) for t in os.listdir(f"/proc/{node.pid}/task")]
+        assert len(tids) >= 2                         # the main thread and the sleeper
+        return {os.sched_getscheduler(t) for t in tids}
+
     g.start()
     try:
         wait_for_line(g["chain"], "up")
         wait_for_line(g["other"], "up")
-        fifo = _may_use_fifo()
-        assert g["chain"].applied_priority() == (f"SCHED_FIFO {FIFO_PRIORITY}" if fifo else "normal")
-        assert f"thread {os.SCHED_FIFO if fifo else os.SCHED_OTHER}" in g["chain"].tail()
+        assert g["chain"].applied_priority() == "normal"
+        for node in g:
+            node.raise_priority()
+        assert g["chain"].applied_priority() == want
+        assert policies(g["chain"]) == {os.SCHED_FIFO if fifo else os.SCHED_OTHER}
         assert g["other"].applied_priority() == "normal"
-        assert f"thread {os.SCHED_OTHER}" in g["other"].tail()
+        assert policies(g["other"]) == {os.SCHED_OTHER}
+        g["chain"].signal(signal.SIGKILL)             # a restart while the run goes on
+        assert g["chain"].wait(10)
+        g["chain"].start(append=True)
+        wait_for_line(g["chain"], "up")
+        assert g["chain"].applied_priority() == want
     finally:
         g.shutdown(sigint_s=0.5, sigterm_s=0.5)
     assert g["chain"].applied_priority() == ""      # not running: nothing to report
