@@ -64,3 +64,28 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
                     help="ros.priority of the run (default fifo: SCHED_FIFO for the chain)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
     return ap
+
+
+def priority_list(text: str) -> list[str]:
+    """``--priorities`` ("normal,fifo") as a list of ros.priority values; exits on a bad one."""
+    out = [p.strip() for p in text.split(",") if p.strip()]
+    if not out or any(p not in ("fifo", "normal") for p in out):
+        sys.exit(f"bench: --priorities takes fifo and/or normal, comma-separated, got {text!r}")
+    return out
+
+
+def machine_speed_ms() -> float:
+    """Wall ms of a fixed pure-Python loop (best of 5): how fast this machine runs the
+    interpreter right now.  This 2-core VM was seen to vary 2-3x within minutes, so each
+    benchmark prints it beside its figures."""
+    import time
+
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        s = 0
+        for i in range(300_000):
+            s += i * i
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+

@@ -1,69 +1,74 @@
-"""PMU-frame-to-applied-set-point latency, p50 / p99, in realtime mode.
+"""PMU-frame-to-applied-set-point latency in realtime mode, under each CPU priority.
 
-Goal: p99 <= 2 ms.  Runs ``evshield run`` with the plant paced to the wall
-clock (``ros.mode: realtime``) and takes, for every frame k, the recorder's
-receive time of ``/evshield/ev_applied`` for k minus its receive time of PMU
-frame k -- both stamped by the same process and clock, so the recorder's
-own receive delay cancels to first order.  Chain: grid_sim -> PMU ->
-observer -> estimate -> defender -> command -> CMS bridge -> applied.
+Goals (issue 14): p99 <= 2 ms and max <= 5 ms over 2,000 frames with no missed deadline on
+the linear plant; on ANDES at most 0.5 % of the frames missing their deadline.  Runs the
+attack-1 scenario in realtime mode (``ros.mode: realtime``, the plant paced to the wall
+clock) once per ``--priorities`` entry (default: ``normal`` then ``fifo``, so the reference
+is measured in the same invocation), with the nodes' trace points on
+(:func:`bench_profile.traced_run`).  The latency of frame k is the plant's own clock from the
+moment frame k is ready to be sent (``grid_pmu_out``) to the arrival of the applied
+set-points answering it (``grid_applied_in``): one process, one clock, the whole chain
+grid_sim -> PMU -> observer -> estimate -> defender -> command -> CMS bridge -> applied.
+A missed deadline is a frame the plant integrated without its answers (run.json).
 
-    python bench/bench_latency.py [--plant linear|andes] [--duration 20] [--domain-id 61]
+    python bench/bench_latency.py [--plant linear|andes] [--duration 20]
+                                  [--priorities normal,fifo] [--domain-id 61] [--out DIR]
 """
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
-from _common import LINEAR_MODEL, gain_file, run, run_arguments
+from _common import LINEAR_MODEL, gain_file, machine_speed_ms, priority_list, run_arguments
+from bench_profile import stages, traced_run
 
 GOAL_P99_MS = 2.0
-
-
-def latencies_ms(bag_dir) -> np.ndarray:
-    from rosbags.typesys import Stores, get_typestore
-
-    from evshield_base import contract
-    from evshield.recorder_core import iter_raw
-
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    pmu, applied = {}, {}
-    for topic, msgtype, log_ns, data in iter_raw(bag_dir, {contract.PMU.name,
-                                                           contract.EV_APPLIED.name}):
-        msg = ts.deserialize_cdr(data, msgtype)
-        if topic == contract.PMU.name:
-            pmu[contract.unpack_pmu(msg, names=False).seq] = log_ns
-        else:
-            applied[contract.unpack_plant_input(msg, names=False).seq] = log_ns
-    both = sorted(set(pmu) & set(applied))
-    return np.array([(applied[s] - pmu[s]) / 1e6 for s in both])
+GOAL_MAX_MS = 5.0
+GOAL_MISSED = {"linear": 0.0, "andes": 0.005}     # share of the frames
+CHAIN = "control chain, PMU out -> applied in"
 
 
 def main() -> int:
     ap = run_arguments(__doc__, plant="linear", duration_s=20.0, domain_id=61)
-    ap.add_argument("--bag", help="only analyse this existing bag (no run)")
+    ap.add_argument("--priorities", default="normal,fifo",
+                    help="comma-separated ros.priority values to run, in order")
     a = ap.parse_args()
-    if a.bag:
-        lat = latencies_ms(a.bag)
+    priorities = priority_list(a.priorities)
+    speed = [machine_speed_ms()]
+    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-latency-"))
+    results = []
+    for i, prio in enumerate(priorities):
+        sc = {"name": f"bench-latency-{a.plant}-{prio}", "duration_s": a.duration,
+              "compare_no_mitigation": False,
+              "ros": {"domain_id": a.domain_id, "mode": "realtime", "startup_timeout_s": 180.0,
+                      "priority": prio},
+              "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
+              "controller": {"gain_file": gain_file(a.gain_file)},
+              "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+        info, traces = traced_run(sc, out / f"{i}-{prio}")
+        lat = dict(stages(traces)[0])[CHAIN]
+        lat = lat[np.isfinite(lat)] * 1e3
+        c = info.get("counters", {})
+        frames, missed = int(c.get("frames", 0)), int(c.get("missed_deadlines", 0))
+        results.append((prio, lat, frames, missed, info.get("cpu_priority", {}).get("grid_sim", "?")))
+    speed.append(machine_speed_ms())
+    goal_missed = GOAL_MISSED[a.plant]
+    print(f"\nplant {a.plant}, realtime, {a.duration:g} s: PMU frame -> applied set-point at the "
+          f"plant, ms (goals: p99 <= {GOAL_P99_MS:g}, max <= {GOAL_MAX_MS:g}, missed deadlines "
+          f"<= {goal_missed:.1%})")
+    print(f"{'ros.priority':<14} {'plant got':<14} {'frames':>6} {'p50':>7} {'p99':>7} {'max':>7} "
+          f"{'missed':>7}  goals")
+    for prio, lat, frames, missed, got in results:
         p50, p99 = np.percentile(lat, [50, 99])
-        print(f"{lat.size} frames: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {lat.max():.3f} ms")
-        return 0
-    sc = {"name": f"bench-latency-{a.plant}", "duration_s": a.duration,
-          "ros": {"domain_id": a.domain_id, "mode": "realtime", "startup_timeout_s": 180.0},
-          "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
-          "controller": {"gain_file": gain_file(a.gain_file)},
-          "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0},
-          # no chunk compression: the recorder's receive times are the clock here
-          "nodes": {"recorder": {"compression": "none"}}}
-    run_dir, info = run(sc, a.out)
-    lat = latencies_ms(run_dir / "bag")
-    if lat.size == 0:
-        raise SystemExit("bench: no frame has both a PMU and an applied set-point in the bag")
-    p50, p99 = np.percentile(lat, [50, 99])
-    print()
-    print(f"plant {a.plant}, realtime, {lat.size} frames: PMU -> applied set-point latency "
-          f"p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {lat.max():.3f} ms")
-    print(f"goal p99 <= {GOAL_P99_MS:g} ms: {'met' if p99 <= GOAL_P99_MS else 'NOT met'}; "
-          f"missed deadlines {info.get('counters', {}).get('missed_deadlines', '?')}")
-    print(f"run folder: {run_dir}")
+        share = missed / max(frames, 1)
+        met = p99 <= GOAL_P99_MS and lat.max() <= GOAL_MAX_MS and share <= goal_missed
+        print(f"{prio:<14} {got:<14} {lat.size:>6} {p50:7.3f} {p99:7.3f} {lat.max():7.3f} "
+              f"{missed:>7}  {'met' if met else 'NOT met'}")
+    print(f"machine speed (bench/_common.machine_speed_ms, lower is faster): {speed[0]:.1f} ms "
+          f"before, {speed[1]:.1f} ms after")
+    print(f"runs and traces: {out}")
     return 0
 
 

@@ -20,7 +20,8 @@ median, p90 and p99 of each stage (ms) and its share of the median frame, for lo
 observer's command) are not traced: they show up as CPU competing for the two cores.
 
     python bench/bench_profile.py [--plant andes|linear] [--mode lockstep|realtime]
-                                  [--duration 30] [--domain-id 63] [--out DIR]
+                                  [--priority fifo|normal] [--duration 30] [--domain-id 63]
+                                  [--out DIR]
 """
 
 from __future__ import annotations
@@ -107,19 +108,11 @@ def stages(tr) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
     return rows, nxt - t_out
 
 
-def main() -> int:
-    ap = run_arguments(__doc__, plant="andes", duration_s=30.0, domain_id=63)
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    a = ap.parse_args()
-    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-profile-"))
+def traced_run(sc: dict, out: Path) -> tuple[dict, dict]:
+    """Run scenario ``sc`` into ``out/run`` with every node tracing into ``out/trace``;
+    returns (run.json, the traces of :func:`load_traces`).  Exits on a failed run."""
     trace_dir = out / "trace"
     trace_dir.mkdir(parents=True, exist_ok=True)
-    sc = {"name": "bench-profile", "duration_s": a.duration, "compare_no_mitigation": False,
-          "ros": {"domain_id": a.domain_id, "mode": a.mode, "startup_timeout_s": 180.0,
-                  "priority": a.priority},
-          "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
-          "controller": {"gain_file": gain_file(a.gain_file)},
-          "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
     path = out / "scenario.in.yaml"
     path.write_text(yaml.safe_dump(sc), encoding="utf-8")
     e = env()
@@ -128,8 +121,22 @@ def main() -> int:
                            str(out / "run"), "--quiet"], env=e, stdout=subprocess.DEVNULL)
     if proc.returncode != 0:
         sys.exit(f"bench: the run failed (exit {proc.returncode}); see {out / 'run'}")
-    info = json.loads((out / "run" / "run.json").read_text())
-    rows, frame = stages(load_traces(trace_dir))
+    return json.loads((out / "run" / "run.json").read_text()), load_traces(trace_dir)
+
+
+def main() -> int:
+    ap = run_arguments(__doc__, plant="andes", duration_s=30.0, domain_id=63)
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    a = ap.parse_args()
+    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-profile-"))
+    sc = {"name": "bench-profile", "duration_s": a.duration, "compare_no_mitigation": False,
+          "ros": {"domain_id": a.domain_id, "mode": a.mode, "startup_timeout_s": 180.0,
+                  "priority": a.priority},
+          "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
+          "controller": {"gain_file": gain_file(a.gain_file)},
+          "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+    info, traces = traced_run(sc, out)
+    rows, frame = stages(traces)
     med_frame = float(np.nanmedian(frame))
     print(f"\nplant {a.plant}, {a.mode}, {info['sim_s']:.2f} s simulated in {info['wall_s']:.2f} s "
           f"wall ({info['rtf']:.2f}x real time); {np.isfinite(frame).sum()} frames")
@@ -147,7 +154,7 @@ def main() -> int:
         print("CPU s per process (incl. start-up): " + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items()))
     c = info.get("counters", {})
     print(f"plant integration {float(c.get('plant_wall_s', 'nan')):.2f} s of {info['wall_s']:.2f} s wall")
-    print(f"traces: {trace_dir}")
+    print(f"traces: {out / 'trace'}")
     return 0
 
 
