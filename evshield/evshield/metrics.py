@@ -297,13 +297,7 @@ class RunSeries:
     ev_t_s : (K,)         applied set-point effect times
     ev_mw : (K, 2 n_ev)   applied EV set-points (P, Q interleaved), MW / Mvar
     ev_names : tuple
-    cmd_t_s : (C,)        defender command frame times
-    cmd : (C, 2 n_ev)     defender commands, MW / Mvar
-    cmd_flags : (C, 2 n_ev) int
-    attack_t_s : (A,)     attack effect times
-    attack_mw : (A, q)    attack load, MW
     status : dict         last /evshield/run_status counters (strings), with "state"
-    counts : dict         messages per topic
     """
 
     t_s: np.ndarray
@@ -312,13 +306,7 @@ class RunSeries:
     ev_t_s: np.ndarray
     ev_mw: np.ndarray
     ev_names: tuple[str, ...]
-    cmd_t_s: np.ndarray
-    cmd: np.ndarray
-    cmd_flags: np.ndarray
-    attack_t_s: np.ndarray
-    attack_mw: np.ndarray
     status: dict
-    counts: dict
 
     @property
     def dev_hz(self) -> np.ndarray:
@@ -336,7 +324,8 @@ def _stack(rows: list[np.ndarray], width: int) -> np.ndarray:
 
 
 def load_series(bag_dir: str | Path) -> RunSeries:
-    """Read the PMU frames, applied set-points, commands, attack and status of a bag.
+    """Read the PMU frames, applied set-points and last run status of a bag (only those
+    topics are decoded: the metrics and figures need no more).
 
     Frames are de-duplicated by ``seq`` and sorted by sim time.  Works on a
     killed (unrecovered) bag too, up to its damage.
@@ -346,17 +335,12 @@ def load_series(bag_dir: str | Path) -> RunSeries:
     from .recorder_core import iter_raw
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    wanted = {contract.PMU.name, contract.EV_APPLIED.name, contract.EV_COMMAND.name,
-              contract.ATTACK.name, contract.RUN_STATUS.name}
+    wanted = {contract.PMU.name, contract.EV_APPLIED.name, contract.RUN_STATUS.name}
     pmu: dict[int, tuple[int, np.ndarray]] = {}
     gen_names: tuple[str, ...] = ()
-    ev, ev_names, cmd, cmd_names, att, att_names = [], (), [], (), [], ()
+    ev, ev_names = [], ()
     status: dict = {}
-    counts: dict[str, int] = {}
-    for topic, msgtype, _, data in iter_raw(bag_dir):
-        counts[topic] = counts.get(topic, 0) + 1
-        if topic not in wanted:
-            continue
+    for topic, msgtype, _, data in iter_raw(bag_dir, wanted):
         msg = ts.deserialize_cdr(data, msgtype)
         if topic == contract.PMU.name:
             fr = contract.unpack_pmu(msg, names=not gen_names)
@@ -366,33 +350,17 @@ def load_series(bag_dir: str | Path) -> RunSeries:
             pi = contract.unpack_plant_input(msg, names=not ev_names)
             ev_names = ev_names or pi.names
             ev.append((int(pi.effect_ns.min()) if pi.effect_ns.size else 0, pi.values))
-        elif topic == contract.EV_COMMAND.name:
-            c = contract.unpack_ev_command(msg, names=not cmd_names)
-            cmd_names = cmd_names or c.names
-            cmd.append((c.stamp_ns, c.values, c.flags))
-        elif topic == contract.ATTACK.name:
-            pi = contract.unpack_plant_input(msg, names=not att_names)
-            att_names = att_names or pi.names
-            att.append((int(pi.effect_ns.min()) if pi.effect_ns.size else 0, pi.values))
-        elif topic == contract.RUN_STATUS.name:
+        else:
             _, message, level, counters = contract.unpack_status(msg)
             status = dict(counters, state=message, level=level)
     seqs = sorted(pmu, key=lambda s: pmu[s][0])
     t = np.array([pmu[s][0] for s in seqs], dtype=float) / 1e9
     f = _stack([pmu[s][1] for s in seqs], len(gen_names))
     ev.sort(key=lambda e: e[0])
-    cmd.sort(key=lambda c: c[0])
-    att.sort(key=lambda a: a[0])
     return RunSeries(
         t_s=t, f_hz=f, gen_names=gen_names,
         ev_t_s=np.array([e[0] for e in ev], dtype=float) / 1e9,
-        ev_mw=_stack([e[1] for e in ev], len(ev_names)), ev_names=ev_names,
-        cmd_t_s=np.array([c[0] for c in cmd], dtype=float) / 1e9,
-        cmd=_stack([c[1] for c in cmd], len(cmd_names)),
-        cmd_flags=_stack([c[2] for c in cmd], len(cmd_names)).astype(np.int64),
-        attack_t_s=np.array([a[0] for a in att], dtype=float) / 1e9,
-        attack_mw=_stack([a[1] for a in att], len(att_names)),
-        status=status, counts=counts)
+        ev_mw=_stack([e[1] for e in ev], len(ev_names)), ev_names=ev_names, status=status)
 
 
 @dataclasses.dataclass

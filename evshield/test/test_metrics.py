@@ -58,9 +58,8 @@ def series(dev, ev=None):
     t = np.arange(len(dev)) * 0.01
     f = 60.0 + np.asarray(dev, float)
     evp = np.zeros((len(dev), 4)) if ev is None else ev
-    return RunSeries(t, f, ("G1", "G2"), t, evp, ("P3", "Q3", "P4", "Q4"), t, evp,
-                     np.zeros_like(evp, dtype=np.int64), t[:0], np.zeros((0, 1)),
-                     {"missed_deadlines": "3", "state": "finished"}, {})
+    return RunSeries(t, f, ("G1", "G2"), t, evp, ("P3", "Q3", "P4", "Q4"),
+                     {"missed_deadlines": "3", "state": "finished"})
 
 
 def test_run_metrics_table_and_json(tmp_path):
