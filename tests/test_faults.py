@@ -27,13 +27,20 @@ def test_observer_killed_defender_holds_then_ramps_and_the_run_goes_on(tmp_path,
     bag = Bag(run_dir / "bag")
     cmds = bag.commands()
     assert cmds[-1].stamp_ns / 1e9 == pytest.approx(15.0), "the run did not reach its end"
+    # when the observer really died: its last estimate.  The launcher kills when the plant's
+    # run status shows at_s (injected_sim_s), and the lock-step plant runs on while it acts
+    # (about 20 frames with the chain at SCHED_FIFO and the launcher at normal priority)
+    ests = [contract.unpack_state_estimate(m, names=False).stamp_ns / 1e9
+            for m in bag.messages.get(contract.STATE_ESTIMATE.name, [])]
+    t_dead = max(ests)
+    assert t_kill <= t_dead < 8.5
     held = [i for i, c in enumerate(cmds) if c.stamp_ns / 1e9 >= t_kill
             and int(c.flags[0]) & contract.CMD_HOLD]
     assert held, "the defender never flagged HOLD after the observer died"
     first = held[0]
     last_good = cmds[first - 1]
     tail = cmds[first:]
-    assert tail[0].stamp_ns / 1e9 - t_kill < 0.1, "HOLD came late"
+    assert tail[0].stamp_ns / 1e9 - t_dead < 0.1, "HOLD came late"
     assert np.array_equal(tail[0].values, last_good.values)      # held ...
     for c in tail:
         assert np.all(np.isfinite(c.values))
