@@ -22,6 +22,8 @@ for _p in PACKAGES:          # the benchmark reads bags with evshield itself
     if str(REPO / _p) not in sys.path:
         sys.path.append(str(REPO / _p))
 
+from evshield.launcher import PRIORITIES  # noqa: E402 - after the path set-up above
+
 
 def env() -> dict:
     e = dict(os.environ)
@@ -60,7 +62,7 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     ap.add_argument("--duration", type=float, default=duration_s)
     ap.add_argument("--domain-id", type=int, default=domain_id)
     ap.add_argument("--gain-file")
-    ap.add_argument("--priority", choices=("fifo", "normal"), default="fifo",
+    ap.add_argument("--priority", choices=PRIORITIES, default="fifo",
                     help="ros.priority of the run (default fifo: SCHED_FIFO for the chain)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
     return ap
@@ -69,7 +71,7 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
 def priority_list(text: str) -> list[str]:
     """``--priorities`` ("normal,fifo") as a list of ros.priority values; exits on a bad one."""
     out = [p.strip() for p in text.split(",") if p.strip()]
-    if not out or any(p not in ("fifo", "normal") for p in out):
+    if not out or any(p not in PRIORITIES for p in out):
         sys.exit(f"bench: --priorities takes fifo and/or normal, comma-separated, got {text!r}")
     return out
 

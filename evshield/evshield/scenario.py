@@ -86,6 +86,8 @@ from typing import Any, Callable
 
 import yaml
 
+from .launcher import PRIORITIES
+
 
 class ScenarioError(ValueError):
     """The scenario file is missing, unreadable or invalid (message names file and key)."""
@@ -238,7 +240,7 @@ FIELDS: tuple[Field, ...] = (
     Field("ros.domain_id", 42, _int(0, 101), "ROS_DOMAIN_ID of the run"),
     Field("ros.mode", "lockstep", _choice("lockstep", "realtime"),
           "lockstep: the plant waits for every answer (deterministic); realtime: wall clock"),
-    Field("ros.priority", "fifo", _choice("fifo", "normal"),
+    Field("ros.priority", "fifo", _choice(*PRIORITIES),
           "CPU scheduling of the control chain's processes (the five nodes, the charging "
           "stations): fifo = SCHED_FIFO 10 where permitted (root or CAP_SYS_NICE; run.json "
           "records what each got), normal = unchanged; the recorder always runs normal"),
