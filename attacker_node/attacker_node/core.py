@@ -255,14 +255,15 @@ class FrequencyFeedbackStrategy(_FeedbackAttack):
                  kick_fraction: float = 0.1, stop_s: float = float("inf"),
                  frame_period_s: float = 0.01):
         super().__init__(buses)
+        from .design_cache import cached_design
         from .dynamic import design_frequency_feedback_attack
 
         own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         try:
-            self.design = design_frequency_feedback_attack(own, lambda_att=lambda_att,
-                                                           sensors=sensors, modes=modes,
-                                                           frame_period_s=frame_period_s)
+            self.design = cached_design(design_frequency_feedback_attack, own,
+                                        lambda_att=lambda_att, sensors=sensors, modes=modes,
+                                        frame_period_s=frame_period_s)
         except (ValueError, RuntimeError) as exc:
             raise AttackError(f"frequency-feedback attack design failed: {exc}") from None
         self.K = self.design.K
@@ -299,13 +300,15 @@ class DynamicAttackStrategy(_FeedbackAttack):
                  lambda_att: float = 0.2, n_modes: int = 3, kick_s: float = 0.1,
                  kick_fraction: float = 0.1, stop_s: float = float("inf")):
         super().__init__(buses)
+        from .design_cache import cached_design
         from .dynamic import attack_step, design_dynamic_attack
 
         own = attacker_model(model, self.buses)
         self._timing(total_mw, weights, start_s, stop_s, kick_s, kick_fraction)
         self._attack_step = attack_step
         try:
-            self.design = design_dynamic_attack(own, lambda_att=lambda_att, n_modes=n_modes)
+            self.design = cached_design(design_dynamic_attack, own, lambda_att=lambda_att,
+                                        n_modes=n_modes)
         except (ValueError, RuntimeError) as exc:
             raise AttackError(f"estimator attack design failed: {exc}") from None
         self.z = np.zeros(self.design.modal.A.shape[0])
