@@ -68,6 +68,24 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     return ap
 
 
+def attack1_scenario(a: argparse.Namespace, name: str, mode: str, priority: str) -> dict:
+    """The run benchmarks' scenario: the paper's attack 1 (800 MW static on the case's attack
+    buses at t = 5 s) against the gain file, no unmitigated twin, from the options of
+    :func:`run_arguments` (plant, duration, ROS domain, gain file)."""
+    return {"name": name, "duration_s": a.duration, "compare_no_mitigation": False,
+            "ros": {"domain_id": a.domain_id, "mode": mode, "startup_timeout_s": 180.0,
+                    "priority": priority},
+            "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
+            "controller": {"gain_file": gain_file(a.gain_file)},
+            "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+
+
+def add_priorities(ap: argparse.ArgumentParser) -> None:
+    """``--priorities``: the ros.priority values a benchmark runs one after the other."""
+    ap.add_argument("--priorities", default="normal,fifo",
+                    help="comma-separated ros.priority values to run, in order")
+
+
 def priority_list(text: str) -> list[str]:
     """``--priorities`` ("normal,fifo") as a list of ros.priority values; exits on a bad one."""
     out = [p.strip() for p in text.split(",") if p.strip()]

@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _common import LINEAR_MODEL, gain_file, machine_speed_ms, priority_list, run_arguments
+from _common import add_priorities, attack1_scenario, machine_speed_ms, priority_list, run_arguments
 from bench_profile import stages, traced_run
 
 GOAL_P99_MS = 2.0
@@ -32,21 +32,14 @@ CHAIN = "control chain, PMU out -> applied in"
 
 def main() -> int:
     ap = run_arguments(__doc__, plant="linear", duration_s=20.0, domain_id=61)
-    ap.add_argument("--priorities", default="normal,fifo",
-                    help="comma-separated ros.priority values to run, in order")
+    add_priorities(ap)
     a = ap.parse_args()
     priorities = priority_list(a.priorities)
     speed = [machine_speed_ms()]
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-latency-"))
     results = []
     for i, prio in enumerate(priorities):
-        sc = {"name": f"bench-latency-{a.plant}-{prio}", "duration_s": a.duration,
-              "compare_no_mitigation": False,
-              "ros": {"domain_id": a.domain_id, "mode": "realtime", "startup_timeout_s": 180.0,
-                      "priority": prio},
-              "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
-              "controller": {"gain_file": gain_file(a.gain_file)},
-              "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+        sc = attack1_scenario(a, f"bench-latency-{a.plant}-{prio}", "realtime", prio)
         info, traces = traced_run(sc, out / f"{i}-{prio}")
         lat = dict(stages(traces)[0])[CHAIN]
         lat = lat[np.isfinite(lat)] * 1e3

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from _common import LINEAR_MODEL, env, gain_file, run_arguments
+from _common import attack1_scenario, env, run_arguments
 
 NODES = ("grid_sim", "observer", "defender", "cms_ocpp_bridge", "attacker")
 
@@ -129,12 +129,7 @@ def main() -> int:
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     a = ap.parse_args()
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-profile-"))
-    sc = {"name": "bench-profile", "duration_s": a.duration, "compare_no_mitigation": False,
-          "ros": {"domain_id": a.domain_id, "mode": a.mode, "startup_timeout_s": 180.0,
-                  "priority": a.priority},
-          "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
-          "controller": {"gain_file": gain_file(a.gain_file)},
-          "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+    sc = attack1_scenario(a, "bench-profile", a.mode, a.priority)
     info, traces = traced_run(sc, out)
     rows, frame = stages(traces)
     med_frame = float(np.nanmedian(frame))

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from _common import LINEAR_MODEL, gain_file, machine_speed_ms, priority_list, run, run_arguments
+from _common import (add_priorities, attack1_scenario, machine_speed_ms, priority_list, run,
+                     run_arguments)
 
 GOAL_RTF = 3.0
 GOAL_RATIO = 1.5
@@ -25,19 +26,12 @@ GOAL_RATIO = 1.5
 
 def main() -> int:
     ap = run_arguments(__doc__, plant="andes", duration_s=30.0, domain_id=60)
-    ap.add_argument("--priorities", default="normal,fifo",
-                    help="comma-separated ros.priority values to run, in order")
+    add_priorities(ap)
     a = ap.parse_args()
     speed = [machine_speed_ms()]
     rows = []
     for i, prio in enumerate(priority_list(a.priorities)):
-        sc = {"name": f"bench-rtf-{a.plant}-{prio}", "duration_s": a.duration,
-              "compare_no_mitigation": False,
-              "ros": {"domain_id": a.domain_id, "mode": "lockstep", "startup_timeout_s": 180.0,
-                      "priority": prio},
-              "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
-              "controller": {"gain_file": gain_file(a.gain_file)},
-              "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}
+        sc = attack1_scenario(a, f"bench-rtf-{a.plant}-{prio}", "lockstep", prio)
         run_dir, info = run(sc, Path(a.out) / f"{i}-{prio}" if a.out else None)
         rows.append((prio, run_dir, info))
     speed.append(machine_speed_ms())
