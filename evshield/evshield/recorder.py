@@ -109,6 +109,7 @@ class RecorderNode(Node):
                                              if gp("faults").value else {}),
                     **({"case_hash": gp("case_hash").value} if gp("case_hash").value else {})})
         self.subs = {}
+        self._report_at: int | None = None   # PMU count to report at once (the plant's last)
         self.pub_diag = ru.publisher(self, ct.DIAGNOSTICS)
         self.create_timer(float(gp("diag_period_s").value), self.diag_callback,
                           clock=ru.steady_clock())
@@ -167,13 +168,27 @@ class RecorderNode(Node):
     def _make_callback(self, topic: str):
         write = self.writer.write
         if topic == ct.RUN_STATUS.name:
-            # the plant's status comes after the frames it counts: report pmu_recorded at once,
-            # so the launcher's wait for the last frames (of a finished run) ends without
-            # waiting for the next diagnostics period
+            # report pmu_recorded at once on the plant's status, and again when the PMU count
+            # reaches that of the plant's last status (finished or failed): the launcher and
+            # the plant, which wait for the last frames to reach the bag, then need not wait
+            # for the next diagnostics period
+            status_cls = ct.msg_class(ct.RUN_STATUS)
+
             def status_callback(data: bytes) -> None:
                 write(topic, data, time.time_ns())
+                _, state, _, counters = ct.unpack_status(deserialize_message(data, status_cls))
+                published = counters.get("pmu_published", "")
+                self._report_at = (int(published) if state in ("finished", "failed")
+                                   and published.isdigit() else None)
                 self.diag_callback()
             return status_callback
+        if topic == ct.PMU.name:
+            def pmu_callback(data: bytes) -> None:
+                write(topic, data, time.time_ns())
+                if self._report_at is not None and self.writer.topics[topic].count >= self._report_at:
+                    self._report_at = None
+                    self.diag_callback()
+            return pmu_callback
         if topic not in SIGNED_TOPICS or not Authenticator(topic).enabled:
             def message_callback(data: bytes) -> None:
                 write(topic, data, time.time_ns())

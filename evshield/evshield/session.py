@@ -443,8 +443,13 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                       or time.monotonic() - failure_seen > 4 * sc["ros.failure_grace_s"] + 5.0):
                     break
         wall = time.monotonic() - t_start
-        if graph.state == "finished":
-            wait_for_recorder(graph, group, RECORDER_DRAIN_S)
+        if (graph.state == "finished" and not wait_for_recorder(graph, group, RECORDER_DRAIN_S)
+                and any(n.name == "recorder" and n.alive() for n in group)
+                and "recorder" not in driver.on_purpose and not driver.restarts("recorder")):
+            # an incomplete bag would give wrong numbers: the run did not succeed
+            error = (f"the recorder holds {recorded_pmu(graph) or 'no'} of the "
+                     f"{graph.counters.get('pmu_published')} PMU messages the plant published, "
+                     f"{RECORDER_DRAIN_S:g} s after the run finished: the bag is incomplete")
         if sc.faults:       # the nodes' final counters (diagnostics come every diag_period_s)
             t_end = time.monotonic()
             while time.monotonic() - t_end < 1.2:
@@ -522,11 +527,17 @@ def wait_for_recorder(graph: "RunGraph", group: ProcessGroup, timeout_s: float) 
         return False
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and rec.poll() is None:
-        got = graph.diagnostics.get(ROS_NODE_NAMES["recorder"], {}).get("pmu_recorded", "")
-        if got.isdigit() and int(got) >= int(published):
+        got = recorded_pmu(graph)
+        if got is not None and got >= int(published):
             return True
         graph.spin(0.05)
     return False
+
+
+def recorded_pmu(graph: "RunGraph") -> int | None:
+    """The recorder's last reported count of recorded PMU messages (None before any)."""
+    got = graph.diagnostics.get(ROS_NODE_NAMES["recorder"], {}).get("pmu_recorded", "")
+    return int(got) if got.isdigit() else None
 
 
 def forged_refused(diagnostics: dict[str, dict[str, str]]) -> dict[str, int]:

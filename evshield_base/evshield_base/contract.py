@@ -99,7 +99,8 @@ with ``wait_for_start: false``, until its PMU publisher has
 ``min_subscribers`` subscribers and its input subscriptions have publishers).
 At ``end_time_s`` (or on ``stop``) it publishes state ``finished`` with its
 final counters and, with ``exit_on_finish: true``, exits 0 after
-``finish_linger_s``.  The other nodes run until SIGINT/SIGTERM.
+``finish_linger_s`` once every recorder reporting ``pmu_recorded`` holds all its
+PMU messages (at most ``finish_drain_s``).  The other nodes run until SIGINT/SIGTERM.
 """
 
 from __future__ import annotations

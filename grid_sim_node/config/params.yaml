@@ -26,6 +26,8 @@ grid_sim:
     start_timeout_s: 0.0         # 0 = wait forever
     exit_on_finish: true         # exit 0 after the last frame
     finish_linger_s: 0.5         # wall time between 'finished' and exit, s
+    finish_drain_s: 15.0         # ... and at most this long while a recorder has not got every PMU
+                                 #   message (its unread messages die with the plant); 0 = never
     status_period_s: 1.0         # sim time between run_status messages, s
     diag_period_s: 1.0           # wall time between /diagnostics messages, s
     trip_band_hz: [57.5, 61.5]   # the run ends at the first frame outside this band, Hz (paper's 2.5 %;

@@ -62,6 +62,9 @@ class GridSimNode(Node):
         self.start_timeout_s = d("start_timeout_s", 0.0, "give up (status failed, exit 1) after this, s; 0 = never")
         self.exit_on_finish = d("exit_on_finish", True, "exit 0 after the last frame")
         self.finish_linger_s = d("finish_linger_s", 0.5, "wall time between 'finished' and exit, s")
+        self.finish_drain_s = d("finish_drain_s", 15.0, "after 'finished', stay at most this long "
+                                "(wall s) while a recorder that reported in the last 3 s holds fewer "
+                                "PMU messages than were published; 0 = never")
         self.status_period_s = d("status_period_s", 1.0, "sim time between run_status messages, s")
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
         expiry_ramp_s = d("expiry_ramp_s", 0.5, "an EV set-point past its validity ramps to zero "
@@ -122,7 +125,7 @@ class GridSimNode(Node):
         ru.subscription(self, ct.EV_APPLIED, self.applied_callback)
         ru.subscription(self, ct.ATTACK, self.attack_callback)
         ru.subscription(self, ct.RUN_CONTROL, self.control_callback)
-        if self.recorder_max_lag > 0 and not self.realtime:
+        if (self.recorder_max_lag > 0 and not self.realtime) or self.finish_drain_s > 0:
             ru.subscription(self, ct.DIAGNOSTICS, self.diagnostics_callback)
         self._recorded: dict[str, tuple[int, float]] = {}   # recorder -> (count, when), monotonic s
         self._clock_msg = ct.msg_class(ct.CLOCK)()
@@ -159,15 +162,17 @@ class GridSimNode(Node):
             if got.isdigit():
                 self._recorded[name] = (int(got), time.monotonic())
 
-    def recorder_behind(self) -> bool:
-        """Lock-step: is a recorder that reported in the last 3 s more than
-        ``recorder_max_lag_frames`` PMU messages behind?  (A reliable keep-last queue drops
-        its oldest message when the reader is a whole queue behind; a recorder that stopped
+    def recorder_behind(self, max_lag: int | None = None) -> bool:
+        """Is a recorder that reported in the last 3 s more than ``max_lag`` (default
+        ``recorder_max_lag_frames``) PMU messages behind?  (A reliable keep-last queue drops
+        its oldest message when the reader is a whole queue behind, and the messages a reader
+        has not taken when their writer's process ends are lost; a recorder that stopped
         reporting is not waited for.)"""
-        if self.recorder_max_lag <= 0 or not self._recorded:
+        max_lag = self.recorder_max_lag if max_lag is None else max_lag
+        if max_lag < 0 or not self._recorded:
             return False
         now, sent = time.monotonic(), self.core.counters.pmu_published
-        return any(now - at < RECORDER_FRESH_S and sent - count > self.recorder_max_lag
+        return any(now - at < RECORDER_FRESH_S and sent - count > max_lag
                    for count, at in self._recorded.values())
 
     def applied_callback(self, msg) -> None:
@@ -268,7 +273,7 @@ class GridSimNode(Node):
     def _maybe_advance(self) -> None:
         if (self.state == "running" and not self.realtime
                 and self.core.answered(self.expect_ev, self.expect_attack)):
-            if self.recorder_behind():
+            if self.recorder_max_lag > 0 and self.recorder_behind():
                 self.core.counters.recorder_waits += 1
                 self._frame_sent = time.monotonic()      # answered: no resend while waiting
                 return
@@ -361,7 +366,10 @@ class GridSimNode(Node):
             return True
         if self.state == "finished" and not self.exit_on_finish:
             return True
-        return time.monotonic() - self._finished_at < self.finish_linger_s
+        since = time.monotonic() - self._finished_at
+        # the frames a lagging recorder has not taken yet die with this process
+        return since < self.finish_linger_s or (since < self.finish_drain_s
+                                                and self.recorder_behind(max_lag=0))
 
 
 def main(args=None) -> int:
