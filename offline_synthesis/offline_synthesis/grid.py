@@ -554,8 +554,10 @@ def _remove_reference_and_constant_states(A, B, Bd, C, names, tol=1e-9):
     Inert states have a zero row in ``A`` and zero rows in ``B`` and ``Bd``
     (constant) or a zero column in ``A`` and ``C`` (no influence).  The zero
     mode ``A v0 = 0`` (all angles shifted together) is removed with the
-    change of variables ``z = x - v0 x_k`` for the state ``k`` carrying the
-    largest share of ``v0``, after which ``x_k`` drops out.
+    change of variables ``z = x - v0 x_k`` for the first state ``k`` carrying the
+    largest share of ``v0``, after which ``x_k`` drops out.  Every rotor angle carries the
+    same share: "largest" is taken to 1e-6, since which of equal entries came out largest
+    depends on the rounding of the machine's BLAS (two CPUs dropped different angles).
     """
     keep = np.ones(A.shape[0], dtype=bool)
     changed = True
@@ -578,7 +580,7 @@ def _remove_reference_and_constant_states(A, B, Bd, C, names, tol=1e-9):
             break
         v0 = np.real(V[:, j])
         v0 = v0 / np.abs(v0).max()
-        k = int(np.argmax(np.abs(v0)))
+        k = int(np.flatnonzero(np.abs(v0) > 1.0 - 1e-6)[0])
         v0 = v0 / v0[k]
         P = np.eye(A.shape[0]) - np.outer(v0, np.eye(A.shape[0])[k])
         sel = np.arange(A.shape[0]) != k

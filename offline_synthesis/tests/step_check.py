@@ -1,5 +1,6 @@
-"""The linearization check of every case: a load step on the nonlinear plant against the same
-step on the linear model (shared by ``test_grid.py`` and ``test_static_exciter_case.py``)."""
+"""The linearization checks of every case: a load step on the nonlinear plant against the same
+step on the linear model (shared by ``test_grid.py`` and ``test_static_exciter_case.py``), and
+a committed linear model against a fresh linearization (:func:`assert_same_system`)."""
 
 from __future__ import annotations
 
@@ -35,3 +36,22 @@ def step_against_linear(grid, model: LinearModel, w_mw: np.ndarray, seconds: flo
         y_nl[k] = grid.freq_hz() - f0
     y_lin = simulate_linear(model, w_mw, n, dt_s)
     return y_nl, float(np.sqrt(np.mean((y_nl - y_lin) ** 2)) / np.sqrt(np.mean(y_nl ** 2)))
+
+
+def assert_same_system(committed: LinearModel, fresh: LinearModel, rtol: float = 1e-5) -> None:
+    """``committed`` and ``fresh`` are the same system: the same channels, the same states but
+    for the rotor angle the reference-mode removal dropped (the angles tie; older files picked
+    one by rounding), and equal responses ``C (jw - A)^-1 [B Bd] + [D Dd]`` at a few
+    frequencies (basis-free; element-wise equality fails on rounding across CPUs)."""
+    assert committed.input_names == fresh.input_names
+    assert committed.disturbance_names == fresh.disturbance_names
+    assert committed.output_names == fresh.output_names
+    assert committed.n_states == fresh.n_states
+    differ = set(committed.state_names) ^ set(fresh.state_names)
+    assert all(n.startswith("delta ") for n in differ) and len(differ) <= 2, sorted(differ)
+    for f_hz in (0.0, 0.2, 0.7, 1.5):
+        def response(m):
+            s = 2j * np.pi * f_hz * np.eye(m.n_states) - m.A
+            return m.C @ np.linalg.solve(s, np.hstack([m.B, m.Bd])) + np.hstack([m.D, m.Dd])
+        np.testing.assert_allclose(response(committed), response(fresh), rtol=rtol, atol=1e-9,
+                                   err_msg=f"{f_hz} Hz")

@@ -9,7 +9,7 @@ import pytest
 from offline_synthesis.case_spec import load_case_spec
 from offline_synthesis.grid import GridCase
 from offline_synthesis.linear import LinearModel
-from step_check import step_against_linear
+from step_check import assert_same_system, step_against_linear
 
 
 @pytest.fixture(scope="module", params=["npcc", "wecc"])
@@ -25,15 +25,7 @@ def test_the_linearization_is_hurwitz_and_the_committed_model(grid):
     assert np.linalg.eigvals(model.A).real.max() < -0.005          # the fixes took (README.md)
     assert model.n_inputs == 2 * len(spec.ev_buses) and model.n_outputs == len(g.gen_names)
     assert len(set(g.gen_names)) == len(g.gen_names)                # two machines on a bus differ
-    committed = LinearModel.load(spec.linear_model)
-    assert committed.input_names == model.input_names and committed.output_names == model.output_names
-    # the same system, whichever rotor angle the reference-mode removal dropped (on WECC two
-    # machines tie, so the state basis may differ): equal responses at a few frequencies
-    for f_hz in (0.0, 0.2, 0.7, 1.5):
-        def response(m):
-            s = 2j * np.pi * f_hz * np.eye(m.n_states) - m.A
-            return m.C @ np.linalg.solve(s, np.hstack([m.B, m.Bd]))
-        assert np.allclose(response(committed), response(model), rtol=1e-5, atol=1e-9), f_hz
+    assert_same_system(LinearModel.load(spec.linear_model), model)
 
 
 def test_a_small_load_step_follows_the_linear_model(grid):

@@ -18,6 +18,7 @@ from offline_synthesis.errors import CaseError, GainFileError
 from offline_synthesis.gainfile import ARRAYS, load_gain_file, save_gain_file
 from offline_synthesis.grid import DEFAULT_CASE, LOAD_BUSES, GridCase, case_digest
 from offline_synthesis.linear import LinearModel
+from step_check import assert_same_system
 
 POINTS = op.OPERATING_POINTS_MW
 IDS = [f"op{int(p)}" for p in POINTS]
@@ -106,12 +107,7 @@ def test_power_flow_converges_within_limits(point):
 def test_linear_model_file_matches_fresh_linearization(point):
     _, files, _, _, fresh = point
     saved = LinearModel.load(files.linear)
-    for field in ("A", "B", "Bd", "C", "D", "Dd"):
-        assert getattr(saved, field).shape == getattr(fresh, field).shape, field
-        np.testing.assert_allclose(getattr(saved, field), getattr(fresh, field),
-                                   rtol=1e-9, atol=1e-12, err_msg=field)
-    for field in ("state_names", "input_names", "disturbance_names", "output_names"):
-        assert getattr(saved, field) == getattr(fresh, field)
+    assert_same_system(saved, fresh)
     assert np.linalg.eigvals(saved.A).real.max() < 0
     base = LinearModel.load(BASE_LINEAR)
     assert saved.A.shape == base.A.shape

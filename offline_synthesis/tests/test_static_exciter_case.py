@@ -18,7 +18,7 @@ from offline_synthesis.grid import DEFAULT_CASE, LOAD_BUSES, GridCase, case_dige
 from offline_synthesis.linear import LinearModel
 from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 from offline_synthesis.pss_tuning import dae_pencil
-from step_check import step_against_linear
+from step_check import assert_same_system, step_against_linear
 
 CASE = DEFAULT_CASE.parent / "ieee39_static_exciters.xlsx"
 LINEAR = DEFAULT_CASE.parent / "ieee39_linear_static_exciters.npz"
@@ -145,11 +145,7 @@ def test_committed_linear_model_is_the_fresh_linearization(linearized):
     pss, _, fresh = linearized
     if not pss:
         pytest.skip("the committed model has the stabilizers in service")
-    saved = LinearModel.load(LINEAR)
-    assert saved.state_names == fresh.state_names
-    for field in ("A", "B", "Bd", "C"):
-        np.testing.assert_allclose(getattr(saved, field), getattr(fresh, field),
-                                   rtol=1e-7, atol=1e-10, err_msg=field)
+    assert_same_system(LinearModel.load(LINEAR), fresh)
 
 
 def test_gain_is_tied_to_its_case():
