@@ -9,8 +9,9 @@ Per grid (its packaged case file, offline_synthesis/case/<grid>.yaml):
   linearization, and the full model's size;
 * balanced truncation to each of ``--orders``;
 * the robust mixed H2/Hinf design of ``evshield synthesize`` (``pipeline.design_controller``,
-  default weights) at each of ``--synthesis-orders``: its LMI solve and its independent
-  verification (a failed verification is reported, not raised);
+  default weights, the case file's effort weight ``r_rel``) at each of ``--synthesis-orders``:
+  its LMI solve and its independent verification (a failed verification is reported, not
+  raised);
 * the nonlinear plant's step per 10 ms frame (300 frames, a 50 MW load step at frame 50);
 * one lock-step run of the whole graph (the grid's attack 1, 30 s, no unmitigated twin): its
   real-time factor, the recorder's MB per wall second and the bag's MB per simulated minute.
@@ -30,6 +31,7 @@ from _common import REPO, run
 from offline_synthesis.case_spec import load_case_spec
 from offline_synthesis.errors import SynthesisError
 from offline_synthesis.grid import GridCase
+from offline_synthesis.lmi import SynthesisOptions
 from offline_synthesis.pipeline import design_controller
 from offline_synthesis.reduction import balanced_truncation
 
@@ -62,6 +64,7 @@ def offline(name: str, orders, synth_orders, say) -> dict:
         say(f"{name}: robust mixed design at order {r} (the pipeline of evshield synthesize)")
         try:
             gain = design_controller(model, "mixed", True, order=r, case_hash=grid.case_hash,
+                                     options=SynthesisOptions(r_rel=grid.spec.r_rel),
                                      pmu_noise_hz=PMU_NOISE_HZ, margins=False)
         except SynthesisError as exc:                 # reported in the table
             row[f"synth{r}_s"], row[f"verify{r}"] = "-", f"FAILED: {str(exc)[:80]}"

@@ -37,8 +37,9 @@ def add_parser(sub) -> None:
                    help="robust to EV-feedback uncertainty dB = H F E2 (equations 36, 38, 45-46)")
     p.add_argument("--order", type=int, default=30, help="reduced model order (Hankel truncation)")
     p.add_argument("--frame-period-s", type=float, default=0.01, help="PMU frame period, s")
-    p.add_argument("--r-rel", type=float, default=0.1,
-                   help="effort weight r = R_REL * ||G_yw||_inf (Hz per MW; default 0.1)")
+    p.add_argument("--r-rel", type=float, default=None,
+                   help="effort weight r = R_REL * ||G_yw||_inf (Hz per MW; default: the case "
+                        "file's r_rel, 0.1 for New England, 0.5 for NPCC)")
     p.add_argument("--lam", type=float, default=0.1,
                    help="pole bound: closed-loop Re(s) <= -LAM, 1/s (eq. 19; default 0.1)")
     p.add_argument("--eps", type=float, default=0.2,
@@ -145,7 +146,8 @@ def main(args) -> int:
         raise ValueError(f"--order must be positive, got {args.order}")
     if not (0 < args.frame_period_s < 1):
         raise ValueError(f"--frame-period-s must be in (0, 1) s, got {args.frame_period_s}")
-    _number("--r-rel", args.r_rel, positive=True)
+    if args.r_rel is not None:
+        _number("--r-rel", args.r_rel, positive=True)
     _number("--pmu-noise-hz", args.pmu_noise_hz, positive=True)
     _number("--lam", args.lam, positive=False)
     q_ds = [_number("--q-d", q, positive=True) for q in str(args.q_d).split(",") if q.strip()]
@@ -208,7 +210,7 @@ def main(args) -> int:
             print(f"\nchosen: {best.kind} design, r_rel = {best.r_rel:g}\n", flush=True)
             gain = best.gain
         else:
-            gain = make(kinds[0], q_ds[0])(args.r_rel)
+            gain = make(kinds[0], q_ds[0])(grid.spec.r_rel if args.r_rel is None else args.r_rel)
         stem.parent.mkdir(parents=True, exist_ok=True)
         save_gain_file(stem, gain)
         progress(f"{label}: verified gain written to {stem}.npz / {stem}.json")

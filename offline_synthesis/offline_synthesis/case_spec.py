@@ -66,6 +66,9 @@ class CaseSpec:
                                  the net load, as the paper's 800 MW on New England)
     checked : bool               ``loads_mw`` describes ``andes_case`` (False for a bare ANDES
                                  file given in place of the spec's, see :func:`resolve_case`)
+    r_rel : float                effort weight of the robust designs (``evshield synthesize``
+                                 without ``--r-rel``): the one whose gain verifies on this grid
+                                 (default 0.1)
     """
 
     name: str
@@ -83,6 +86,7 @@ class CaseSpec:
     attack_mw: float = 0.0
     linear_model: Path | None = None
     checked: bool = True
+    r_rel: float = 0.1
 
     @property
     def attack4_mw(self) -> float:
@@ -268,7 +272,7 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     if not isinstance(data, dict):
         raise CaseError(f"{where}: expected a mapping at the top level")
     known = {"name", "description", "andes_case", "dyr", "changes", "pss", "loads_mw",
-             "ev_buses", "fleet", "attack_buses", "attack4_buses", "attack_mw", "linear_model"}
+             "ev_buses", "fleet", "attack_buses", "attack4_buses", "attack_mw", "linear_model", "r_rel"}
     extra = sorted(set(data) - known)
     if extra:
         raise CaseError(f"{where}: unknown key {extra[0]!r} (known: {', '.join(sorted(known))})")
@@ -315,13 +319,16 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     attack_mw = data.get("attack_mw", round(0.13 * sum(loads_mw.values()), -1))
     if isinstance(attack_mw, bool) or not isinstance(attack_mw, (int, float)) or not attack_mw > 0:
         raise CaseError(f"{where}: attack_mw: expected MW > 0, got {attack_mw!r}")
+    r_rel = data.get("r_rel", 0.1)
+    if isinstance(r_rel, bool) or not isinstance(r_rel, (int, float)) or not 0 < r_rel < 1e6:
+        raise CaseError(f"{where}: r_rel: expected an effort weight > 0, got {r_rel!r}")
     pss = data.get("pss", True)
     if not isinstance(pss, bool):
         raise CaseError(f"{where}: pss: expected true or false, got {pss!r}")
     return CaseSpec(name=str(data["name"]), andes_case=andes_case, pss=pss, loads_mw=loads_mw,
                     ev_buses=ev_buses, fleet_mw=float(total), fleet_split=split,
                     attack_buses=attack, source=source, attack4_buses=attack4, dyr=dyr,
-                    changes=changes, attack_mw=float(attack_mw),
+                    changes=changes, attack_mw=float(attack_mw), r_rel=float(r_rel),
                     linear_model=_andes_path(data["linear_model"], source)
                     if data.get("linear_model") else None)
 

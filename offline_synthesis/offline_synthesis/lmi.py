@@ -31,9 +31,13 @@ from .linear import LinearModel, as_matrix
 
 CONTROLLERS = ("h2", "hinf", "mixed")
 
-#: Solver settings used unless overridden in ``SynthesisOptions.solver_options``.
+#: Solver settings used unless overridden in ``SynthesisOptions.solver_options``.  SCS's budget
+#: is in iterations, so whether a design falls back to Clarabel does not depend on the machine's
+#: speed: the robust mixed designs at order 30 converge in 2,475 (New England), 1,900 (NPCC,
+#: r_rel 0.5) and 1,000 (WECC) iterations, 5-6 ms each here; with the former 15 s limit a
+#: slow hour sent them to Clarabel (NPCC: 125 s).  The time limit only caps a slow machine.
 DEFAULT_SOLVER_OPTIONS = {
-    "SCS": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iters": 100000, "time_limit_secs": 15.0},
+    "SCS": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iters": 5000, "time_limit_secs": 90.0},
     "CLARABEL": {},
     "AUTO": {},
 }
@@ -98,7 +102,7 @@ class SynthesisOptions:
         Margin of the strict inequalities, ``<= -strict I`` on the
         normalized problem.  Default 1e-7.
     solver : {'AUTO', 'SCS', 'CLARABEL'}
-        Default 'AUTO': SCS at 1e-6 (at most 15 s), and if that solve is not
+        Default 'AUTO': SCS at 1e-6 (at most 5,000 iterations), and if that solve is not
         accepted (status or residual check), Clarabel.  Measured on the
         IEEE-39 model reduced to 30 states: robust designs converge in SCS
         (mixed robust 8 s), the nominal mixed and H-inf problems stall near

@@ -48,8 +48,10 @@ def test_a_load_the_andes_case_does_not_have_is_refused():
     (lambda d: d.update(changes=[{"model": "IEEEX1", "idx": "all", "param": "KE"}]),
      r"changes\[0\]: expected keys"),
     (lambda d: d.update(fleet={"total_mw": 10.0, "split": "random"}), "fleet.split"),
+    (lambda d: d.update(r_rel=0), "r_rel: expected an effort weight > 0"),
+    (lambda d: d.update(r_rel="high"), "r_rel: expected an effort weight > 0"),
 ], ids=["unknown-ev-bus", "repeated", "empty", "unknown-key", "no-loads", "negative-load",
-        "change-without-value", "bad-split"])
+        "change-without-value", "bad-split", "zero-r-rel", "text-r-rel"])
 def test_bad_case_files_are_one_line_errors(change, message):
     data = yaml.safe_load(CASE_FILE.read_text())
     change(data)
@@ -70,6 +72,16 @@ def test_the_bigger_grids_match_their_andes_cases(name):
         values = getattr(model, change.param).v
         picked = values if change.idx == "all" else [values[list(model.idx.v).index(change.idx)]]
         assert all(v == change.value for v in picked)
+
+
+def test_each_grid_names_the_effort_weight_its_gain_verifies_with():
+    """NPCC's robust gain at New England's r_rel 0.1 destabilizes the full-order observer loop;
+    its case file's 0.5 is what ``evshield synthesize --case npcc`` uses without --r-rel."""
+    assert load_case_spec("new_england").r_rel == 0.1
+    assert load_case_spec("npcc").r_rel == 0.5
+    data = yaml.safe_load(CASE_FILE.read_text())
+    data.pop("r_rel", None)
+    assert parse_case_spec(data, CASE_FILE).r_rel == 0.1
 
 
 def _npcc_with(tmp_path, **changes):

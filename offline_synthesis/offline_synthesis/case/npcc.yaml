@@ -39,4 +39,8 @@ fleet:
 # step of 2800 MW on these buses loses synchronism within 10 s (README.md); 2000 MW is the largest
 # tested step it rides through for 10 s (undefended, it loses a machine at 21 s)
 attack_mw: 2000.0
+# effort weight of the robust designs: at New England's 0.1 the gain (norm 343) destabilizes the
+# observer loop on the full model through the modes order 30 leaves out (README.md, NPCC); 0.5
+# passes every check
+r_rel: 0.5
 attack_buses: [78, 91, 131, 55]       # the four largest loads, four areas (3, 4, 6, 2)
