@@ -17,7 +17,7 @@ import numpy as np
 from itest_support import Bag, scenario
 
 from evshield import scenario as scenario_mod
-from evshield.session import run_once
+from evshield import session
 
 END_S, STOP_AT_S, STOPPED_S = 3.0, 2.0, 1.5
 
@@ -35,8 +35,8 @@ def lagging_run(tmp_path, domain_id, gain, **nodes):
             stopped[0].start()
 
     try:
-        out = run_once(scenario_mod.from_dict(sc, base_dir=tmp_path), run_dir, progress=False,
-                       on_tick=on_tick)
+        out = session.run_once(scenario_mod.from_dict(sc, base_dir=tmp_path), run_dir,
+                               progress=False, on_tick=on_tick)
     finally:
         for timer in stopped:
             timer.join()
@@ -53,7 +53,9 @@ def test_the_plant_waits_for_a_lagging_recorder(tmp_path, domain_id, real_gains)
 
 
 def test_without_the_wait_the_run_fails_instead_of_an_incomplete_bag(tmp_path, domain_id,
-                                                                    real_gains):
+                                                                    real_gains, monkeypatch):
+    # the launcher's own wait for the recorder, shortened: the frames are gone with the plant
+    monkeypatch.setattr(session, "RECORDER_DRAIN_S", 2.0 * STOPPED_S)
     out = lagging_run(tmp_path, domain_id, real_gains, finish_drain_s=0.0)
     assert not out.ok
     assert "the recorder holds" in out.error and "the bag is incomplete" in out.error, out.error
