@@ -32,20 +32,21 @@ from .linear import LinearModel, as_matrix
 CONTROLLERS = ("h2", "hinf", "mixed")
 
 #: Solver settings used unless overridden in ``SynthesisOptions.solver_options``.  SCS's budget
-#: is in iterations, so whether a design falls back to Clarabel does not depend on the machine's
-#: speed: the robust mixed designs at order 30 converge in 2,475 (New England), 1,900 (NPCC,
-#: r_rel 0.5) and 1,000 (WECC) iterations, 5-6 ms each here; with the former 15 s limit a
-#: slow hour sent them to Clarabel (NPCC: 125 s).  The time limit only caps a slow machine.
+#: is in iterations, not wall time, so whether a design falls back to Clarabel does not depend on
+#: the machine's speed: the robust mixed designs converge in 2,475 / 1,900 / 1,000 iterations at
+#: order 30 (New England / NPCC at r_rel 0.5 / WECC; 5-6 ms each here) and 5,150 / 1,375 / 1,275
+#: at order 60 (50-60 ms each); with the former 15 s limit a slow hour sent NPCC's order-30
+#: design to Clarabel (125 s).  (NPCC's order-60 solve ends 1.8e-6 outside LMI (46)'s residual
+#: tolerance, and its Clarabel solve outgrows 6 GB.)
 DEFAULT_SOLVER_OPTIONS = {
-    "SCS": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iters": 5000, "time_limit_secs": 90.0},
+    "SCS": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iters": 10000},
     "CLARABEL": {},
     "AUTO": {},
 }
 #: SCS settings of a sampled-loop design (its PSD blocks are twice the size: 2n instead of n).
 SCS_SAMPLED_OPTIONS = {"time_limit_secs": 90.0}
 #: Settings of the single retry after an inaccurate SCS solve.
-SCS_RETRY_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 300000,
-                     "time_limit_secs": 60.0}
+SCS_RETRY_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 20000}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +103,7 @@ class SynthesisOptions:
         Margin of the strict inequalities, ``<= -strict I`` on the
         normalized problem.  Default 1e-7.
     solver : {'AUTO', 'SCS', 'CLARABEL'}
-        Default 'AUTO': SCS at 1e-6 (at most 5,000 iterations), and if that solve is not
+        Default 'AUTO': SCS at 1e-6 (at most 10,000 iterations), and if that solve is not
         accepted (status or residual check), Clarabel.  Measured on the
         IEEE-39 model reduced to 30 states: robust designs converge in SCS
         (mixed robust 8 s), the nominal mixed and H-inf problems stall near

@@ -118,6 +118,15 @@ def test_inaccurate_solve_raises(model):
         synthesize(model, "mixed", True, loose)
 
 
+def test_auto_sends_a_solve_scs_did_not_finish_to_clarabel(model):
+    """SCS's budget is in iterations (the same on any machine): a solve cut off by it goes to
+    Clarabel."""
+    stalled = synthesize(model, "mixed", True, SynthesisOptions(solver_options={"max_iters": 5}))
+    assert (stalled.solver, stalled.n_solves) == ("CLARABEL", 2)
+    assert max(stalled.residuals.values()) <= 1e-6
+    assert synthesize(model, "mixed", True).n_solves == 1
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(eps=1.0), "eps: expected"),
     (dict(lam=-0.1), "lam: expected"),
