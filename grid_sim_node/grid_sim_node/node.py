@@ -162,14 +162,12 @@ class GridSimNode(Node):
             if got.isdigit():
                 self._recorded[name] = (int(got), time.monotonic())
 
-    def recorder_behind(self, max_lag: int | None = None) -> bool:
-        """Is a recorder that reported in the last 3 s more than ``max_lag`` (default
-        ``recorder_max_lag_frames``) PMU messages behind?  (A reliable keep-last queue drops
-        its oldest message when the reader is a whole queue behind, and the messages a reader
-        has not taken when their writer's process ends are lost; a recorder that stopped
-        reporting is not waited for.)"""
-        max_lag = self.recorder_max_lag if max_lag is None else max_lag
-        if max_lag < 0 or not self._recorded:
+    def recorder_behind(self, max_lag: int) -> bool:
+        """Is a recorder that reported in the last 3 s more than ``max_lag`` PMU messages
+        behind?  (A reliable keep-last queue drops its oldest message when the reader is a
+        whole queue behind, and the messages a reader has not taken when their writer's
+        process ends are lost; a recorder that stopped reporting is not waited for.)"""
+        if not self._recorded:
             return False
         now, sent = time.monotonic(), self.core.counters.pmu_published
         return any(now - at < RECORDER_FRESH_S and sent - count > max_lag
@@ -273,7 +271,7 @@ class GridSimNode(Node):
     def _maybe_advance(self) -> None:
         if (self.state == "running" and not self.realtime
                 and self.core.answered(self.expect_ev, self.expect_attack)):
-            if self.recorder_max_lag > 0 and self.recorder_behind():
+            if self.recorder_max_lag > 0 and self.recorder_behind(self.recorder_max_lag):
                 self.core.counters.recorder_waits += 1
                 self._frame_sent = time.monotonic()      # answered: no resend while waiting
                 return
@@ -369,7 +367,7 @@ class GridSimNode(Node):
         since = time.monotonic() - self._finished_at
         # the frames a lagging recorder has not taken yet die with this process
         return since < self.finish_linger_s or (since < self.finish_drain_s
-                                                and self.recorder_behind(max_lag=0))
+                                                and self.recorder_behind(0))
 
 
 def main(args=None) -> int:

@@ -319,7 +319,7 @@ def parse_case_spec(data, source: Path) -> CaseSpec:
     attack_mw = data.get("attack_mw", round(0.13 * sum(loads_mw.values()), -1))
     if isinstance(attack_mw, bool) or not isinstance(attack_mw, (int, float)) or not attack_mw > 0:
         raise CaseError(f"{where}: attack_mw: expected MW > 0, got {attack_mw!r}")
-    r_rel = data.get("r_rel", 0.1)
+    r_rel = data.get("r_rel", CaseSpec.r_rel)
     if isinstance(r_rel, bool) or not isinstance(r_rel, (int, float)) or not 0 < r_rel < 1e6:
         raise CaseError(f"{where}: r_rel: expected an effort weight > 0, got {r_rel!r}")
     pss = data.get("pss", True)
