@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import contextlib
 import io
-import logging
 import sys
 from pathlib import Path
+
+from .case_spec import quiet_andes_logging
 
 #: MATPOWER case39 loads (Pd MW, Qd Mvar) at the case's 19 load buses.
 MATPOWER_LOADS = {
@@ -56,7 +57,7 @@ def _quiet():
 def _load(path) -> object:
     import andes
 
-    andes.config_logger(stream_level=logging.ERROR)
+    quiet_andes_logging()
     with _quiet():
         return andes.load(str(path), setup=False, no_output=True, default_config=True)
 
@@ -162,7 +163,7 @@ def build(out_path: Path) -> Path:
     import andes
     from andes.io import xlsx
 
-    andes.config_logger(stream_level=logging.ERROR)
+    quiet_andes_logging()
     with contextlib.redirect_stdout(io.StringIO()):
         ss = andes.load(andes.get_case("ieee39/ieee39_full.xlsx"), setup=False,
                         no_output=True, default_config=True)

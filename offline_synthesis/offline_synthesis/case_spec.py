@@ -213,6 +213,19 @@ def case_digest(case_path, *, pss: bool, ev_buses, dyr=None, changes=()) -> str:
     return h.hexdigest()
 
 
+def quiet_andes_logging() -> None:
+    """ANDES's logger as every routine here wants it: errors to the terminal, no log file.
+
+    ``andes.config_logger`` by default also writes every DEBUG record (two per integration
+    step) to a fresh ``<tmp>/andes-XXXXXXXX/andes.log`` that nothing removes; the logger's
+    level WARNING keeps those records from being made at all (``_Unsupported`` reads a
+    warning)."""
+    import andes
+
+    andes.config_logger(stream_level=logging.ERROR, file=False)
+    logging.getLogger("andes").setLevel(logging.WARNING)
+
+
 class _Unsupported(logging.Handler):
     """Collects the models ANDES's PSS/E reader skips ('Models not yet supported: ...')."""
 

@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import contextlib
 import io
-import logging
 from pathlib import Path
 
 import numpy as np
 
-from .case_spec import NEW_ENGLAND, case_digest, resolve_case  # noqa: F401 (case_digest: API)
+from .case_spec import NEW_ENGLAND, case_digest, quiet_andes_logging, resolve_case  # noqa: F401 (case_digest: API)
 from .errors import CaseError, DimensionError
 from .linear import LinearModel
 
@@ -101,7 +100,7 @@ class GridCase:
                  attack_buses=None, step_s: float = 0.01, newton_tol: float = 1e-3):
         import andes
 
-        andes.config_logger(stream_level=logging.ERROR)
+        quiet_andes_logging()
         #: The case file (:class:`case_spec.CaseSpec`).
         self.spec = spec = resolve_case(case_path)
         self.case_path = spec.andes_case
@@ -199,6 +198,8 @@ class GridCase:
         self._low_v = np.zeros(self._base_uid.size, dtype=bool)
         self._omega_addr = ss.GENROU.omega.a.copy()
         self._steps = 0
+        #: (x, y, h) at the start of the last accepted step, for :meth:`_itm_step`'s predictor
+        self._last_step = None
         self._initialized = True
 
     def _require_init(self):
@@ -250,7 +251,8 @@ class GridCase:
         Implicit trapezoidal steps of :attr:`step_s` (the last one shortened
         to land on ``t_end_s`` exactly), driven directly rather than through
         ``TDS.run`` (whose per-call set-up costs more than a step); a step
-        that does not converge is retried at half size, down to 1/64 of it.
+        that does not converge is retried at half size, down to 1/64 of it,
+        without the predictor of :meth:`_itm_step`.
         The Jacobian is refreshed every :data:`JACOBIAN_REFRESH_STEPS` steps.
 
         Raises
@@ -270,10 +272,10 @@ class GridCase:
                 # saves about one Newton iteration per step (profiled: -25 % time).
                 ss.j_update(models=models)
                 tds.solver.worker.factorize = True
-            for _ in range(7):
+            for attempt in range(7):
                 tds.h = h
                 dae.t += h
-                if self._step():
+                if self._step(predict=attempt == 0):
                     break
                 dae.t -= h
                 h *= 0.5
@@ -282,10 +284,11 @@ class GridCase:
                 ss.vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
+            self._last_step = (tds.x0.copy(), tds.y0.copy(), h)
             ss.b_update(models)
             tds.do_switch()
 
-    def _step(self) -> bool:
+    def _step(self, predict: bool) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
 
         A case load is a constant power at or above :data:`LOW_VOLTAGE_PU` and,
@@ -297,12 +300,12 @@ class GridCase:
         voltage first as seen in a step with every case load an impedance at
         its present voltage, until it converges.  Returns whether it converged.
         """
-        tds, dae = self.system.TDS, self.system.dae
-        if tds.itm_step():
-            return self._settle_load_modes()
+        dae = self.system.dae
+        if self._itm_step(predict):
+            return self._settle_load_modes(predict)
         modes = self._low_v.copy()
         self._set_load_modes(np.ones_like(modes), v_pu=dae.y[self._base_vaddr])
-        if self._base_uid.size and tds.itm_step():
+        if self._base_uid.size and self._itm_step(predict):
             order = np.argsort(dae.y[self._base_vaddr])
             self._restore_step()
             low = modes.copy()
@@ -311,14 +314,13 @@ class GridCase:
                     continue
                 low[k] = True
                 self._set_load_modes(low)
-                if tds.itm_step():
-                    return self._settle_load_modes()
+                if self._itm_step(predict):
+                    return self._settle_load_modes(predict)
         self._set_load_modes(modes)
         return False
 
-    def _settle_load_modes(self) -> bool:
+    def _settle_load_modes(self, predict: bool) -> bool:
         """Re-solve a converged step until the load modes match its voltages."""
-        tds = self.system.TDS
         for _ in range(LOAD_MODE_PASSES):
             want = self.system.dae.y[self._base_vaddr] < LOW_VOLTAGE_PU
             if np.array_equal(want, self._low_v):
@@ -326,12 +328,86 @@ class GridCase:
             prev = self._low_v.copy()
             self._restore_step()
             self._set_load_modes(want)
-            if not tds.itm_step():
+            if not self._itm_step(predict):
                 # e.g. a converted load whose voltage is back above the limit but
                 # cannot be a constant power yet: keep the modes that converged
                 self._set_load_modes(prev)
-                return tds.itm_step()
+                return self._itm_step(predict)
         return True
+
+    def _itm_step(self, predict: bool) -> bool:
+        """One implicit trapezoid step of ``TDS.h`` by Newton's method; returns whether it converged.
+
+        ANDES's ``ImplicitIter.step`` (same Jacobian refreshes, residuals, anti-windup
+        resets and tolerance on the largest increment) with two differences: Newton starts
+        from the linear extrapolation of the last two accepted steps when ``predict`` is set
+        and the last step was not an event's, instead of from the last state; and there is no
+        line search (ANDES 2.0 enables one; a step that does not converge is halved by
+        :meth:`advance` instead).  From the last state, Newton needed two iterations per step
+        while the frequencies moved, and ANDES's line search spent three more residual
+        evaluations per step where the residual was already at rounding level, when nothing
+        moved; here a step costs 2.1 residual evaluations against 3.2 (2.7 against 4.3 ms
+        per step on this machine), and the frequencies stay within 1.3e-6 Hz of ANDES's
+        step (800 MW static and frequency-feedback attacks, 15-20 s;
+        ``tests/test_grid_step.py``).  On failure the step's start is restored.
+        """
+        from kvxopt import matrix
+
+        ss = self.system
+        tds, dae = ss.TDS, ss.dae
+        models = ss.exist.pflow_tds
+        tds.niter = 0
+        tds.converged = False
+        tds.mis, tds.mis_inc = [1], [1]
+        tds.x0[:] = dae.x
+        tds.y0[:] = dae.y
+        tds.f0[:] = dae.f
+        last = self._last_step
+        if predict and last is not None and not tds.custom_event:
+            ratio = tds.h / last[2]
+            dae.x += ratio * (dae.x - last[0])
+            dae.y += ratio * (dae.y - last[1])
+            ss.vars_to_models()
+        tds.fg_update(models=models)
+        g_scale = tds.config.g_scale * tds.h if tds.config.g_scale > 0 else 1.0
+        while True:
+            if (dae.t == 0 or tds.custom_event or not tds.last_converged
+                    or (tds.niter > 4 and (tds.niter + 1) % 3 == 0)
+                    or dae.t - tds._last_switch_t < 0.1):
+                ss.j_update(models=models)
+                tds.solver.worker.factorize = True
+            tds.Ac = tds.method.calc_jac(tds, g_scale * dae.gx, g_scale * dae.gy)
+            tds.qg[:dae.n] = tds.method.calc_q(dae.x, dae.f, dae.Tf, tds.h, tds.x0, tds.f0)
+            for item in ss.antiwindups:
+                for key, _, eqval in item.x_set:
+                    np.put(tds.qg, key, eqval)
+            tds.qg[dae.n:] = g_scale * dae.g
+            inc = np.asarray(tds.solver.solve(tds.Ac, matrix(tds.qg))).ravel()
+            if np.isnan(inc).any():
+                break
+            if tds.config.reset_tiny:
+                inc[np.abs(inc) < tds.tol_zero] = 0.0
+            mis = float(np.abs(inc).max())
+            mis_qg = float(np.abs(tds.qg).max())
+            if tds.niter == 0:
+                tds.mis[0], tds.mis_inc[0] = mis_qg, mis
+            else:
+                tds.mis.append(mis_qg)
+                tds.mis_inc.append(mis)
+            dae.x -= inc[:dae.n]
+            dae.y -= inc[dae.n:dae.n + dae.m]
+            ss.vars_to_models()
+            tds.fg_update(models=models)
+            tds.niter += 1
+            if mis <= tds.config.tol:
+                tds.converged = True
+                break
+            if tds.niter > tds.config.max_iter or (mis > 1e6 and mis > 1e6 * tds.mis[0]):
+                break
+        if not tds.converged:
+            self._restore_step()
+        tds.last_converged = tds.converged
+        return tds.converged
 
     def _restore_step(self) -> None:
         ss = self.system
@@ -380,6 +456,7 @@ class GridCase:
         ss.switch_action(ss.exist.pflow_tds)
         ss.vars_to_models()
         ss.TDS.custom_event = True
+        self._last_step = None
 
     def freq_hz(self) -> np.ndarray:
         """Generator rotor frequencies, Hz, shape (n_gen,), in :attr:`gen_names` order.

@@ -65,7 +65,6 @@ import argparse
 import contextlib
 import dataclasses
 import io
-import logging
 import math
 import sys
 import time
@@ -74,6 +73,7 @@ from typing import Callable
 
 import numpy as np
 
+from .case_spec import quiet_andes_logging
 from .case_build import XLSX_TIMESTAMP, write_reproducible  # noqa: F401 (re-exported)
 from .errors import CaseError
 from .grid import DEFAULT_CASE, S_BASE_MVA, GridCase
@@ -144,7 +144,7 @@ def operating_point_files(target_mw: float, case_dir=None, gain_dir=None) -> Ope
 def _load_case(path: Path):
     import andes
 
-    andes.config_logger(stream_level=logging.ERROR)
+    quiet_andes_logging()
     with _quiet():
         return andes.load(str(path), setup=False, no_output=True, default_config=True)
 

@@ -205,3 +205,53 @@ def test_low_voltage_conversion_leaves_a_normal_run_unchanged(monkeypatch):
     f = run()
     monkeypatch.setattr(grid_module, "LOW_VOLTAGE_PU", 0.0)
     assert np.array_equal(f, run())
+
+
+def _attack_run(g: GridCase, feedback: bool, n: int = 400) -> tuple[np.ndarray, float]:
+    """Frequencies (n, n_gen) of 4 x 200 MW from t = 0.5 s, static or following the mean
+    frequency (saturated, as attack 3), and residual evaluations per step."""
+    tds = g.system.TDS
+    calls = [0]
+    fg_update = tds.fg_update
+
+    def counted(*args, **kwargs):
+        calls[0] += 1
+        return fg_update(*args, **kwargs)
+
+    tds.fg_update = counted
+    y = []
+    for k in range(n):
+        if k >= 50:
+            df = float(np.mean(g.freq_hz())) - 60.0
+            share = np.clip(-df / 0.05, -1.0, 1.0) + (0.25 if k < 60 else 0.0) if feedback else 1.0
+            g.set_attack([200.0 * share] * 4)
+        g.advance((k + 1) * DT_S)
+        y.append(g.freq_hz())
+    return np.array(y), calls[0] / n
+
+
+@pytest.mark.parametrize("feedback", [False, True], ids=["static", "frequency_feedback"])
+def test_predicted_newton_step_matches_andes_own_step(feedback):
+    """advance()'s Newton loop (extrapolated start, no line search) against ANDES's own
+    ImplicitIter.step on the same case: the frequencies within 1e-5 Hz (issue 14's bound on
+    a cheaper ANDES step), with fewer residual evaluations per step."""
+    ours, andes_own = GridCase(), GridCase()
+    for g in (ours, andes_own):
+        g.init()
+    andes_own._itm_step = lambda predict: andes_own.system.TDS.itm_step()
+    f, evals = _attack_run(ours, feedback)
+    f_ref, evals_ref = _attack_run(andes_own, feedback)
+    assert np.abs(f_ref - 60.0).max() > 0.05                  # the attack moved the machines
+    assert np.abs(f - f_ref).max() < 1e-5
+    assert evals < 2.5 < 3.0 <= evals_ref, (evals, evals_ref)
+
+
+def test_andes_keeps_no_debug_log_file():
+    """A case load leaves nothing in <tmp>/andes-*: the ANDES logger has no file handler and
+    makes no DEBUG records."""
+    import logging
+
+    GridCase()
+    lg = logging.getLogger("andes")
+    assert not any(isinstance(h, logging.FileHandler) for h in lg.handlers)
+    assert not lg.isEnabledFor(logging.DEBUG)
