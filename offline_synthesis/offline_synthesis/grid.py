@@ -198,8 +198,9 @@ class GridCase:
         self._low_v = np.zeros(self._base_uid.size, dtype=bool)
         self._omega_addr = ss.GENROU.omega.a.copy()
         self._steps = 0
-        #: (x, y, h) at the start of the last accepted step, for :meth:`_itm_step`'s predictor
-        self._last_step = None
+        #: (x, y, h) at the start of the last two accepted steps, newest first, for
+        #: :meth:`_itm_step`'s predictor
+        self._past: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._initialized = True
 
     def _require_init(self):
@@ -284,7 +285,7 @@ class GridCase:
                 ss.vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
-            self._last_step = (tds.x0.copy(), tds.y0.copy(), h)
+            self._past = [(tds.x0.copy(), tds.y0.copy(), h)] + self._past[:1]
             ss.b_update(models)
             tds.do_switch()
 
@@ -340,16 +341,18 @@ class GridCase:
 
         ANDES's ``ImplicitIter.step`` (same Jacobian refreshes, residuals, anti-windup
         resets and tolerance on the largest increment) with two differences: Newton starts
-        from the linear extrapolation of the last two accepted steps when ``predict`` is set
-        and the last step was not an event's, instead of from the last state; and there is no
+        from the extrapolation of the last accepted steps (quadratic through the last three
+        points when the steps were equal, else linear) when ``predict`` is set and no event
+        is pending, instead of from the last state; and there is no
         line search (ANDES 2.0 enables one; a step that does not converge is halved by
         :meth:`advance` instead).  From the last state, Newton needed two iterations per step
         while the frequencies moved, and ANDES's line search spent three more residual
         evaluations per step where the residual was already at rounding level, when nothing
-        moved; here a step costs 2.1 residual evaluations against 3.2 (2.7 against 4.3 ms
-        per step on this machine), and the frequencies stay within 1.3e-6 Hz of ANDES's
-        step (800 MW static and frequency-feedback attacks, 15-20 s;
-        ``tests/test_grid_step.py``).  On failure the step's start is restored.
+        moved; here a step costs 2.03 residual evaluations against 3.2 (2.7 against 4.3 ms
+        per step on this machine; linear extrapolation alone: 2.1), and the frequencies stay
+        within 5e-7 Hz of ANDES's step (800 MW static and frequency-feedback attacks, 15-20 s;
+        ``tests/test_grid.py::test_predicted_newton_step_matches_andes_own_step``).  On failure
+        the step's start is restored.
         """
         from kvxopt import matrix
 
@@ -362,11 +365,16 @@ class GridCase:
         tds.x0[:] = dae.x
         tds.y0[:] = dae.y
         tds.f0[:] = dae.f
-        last = self._last_step
-        if predict and last is not None and not tds.custom_event:
-            ratio = tds.h / last[2]
-            dae.x += ratio * (dae.x - last[0])
-            dae.y += ratio * (dae.y - last[1])
+        past = self._past
+        if predict and past and not tds.custom_event:
+            if len(past) == 2 and tds.h == past[0][2] == past[1][2]:
+                # quadratic through the last three points: x + (x - x1) + ((x - x1) - (x1 - x2))
+                dae.x[:] = 3.0 * dae.x - 3.0 * past[0][0] + past[1][0]
+                dae.y[:] = 3.0 * dae.y - 3.0 * past[0][1] + past[1][1]
+            else:
+                ratio = tds.h / past[0][2]
+                dae.x += ratio * (dae.x - past[0][0])
+                dae.y += ratio * (dae.y - past[0][1])
             ss.vars_to_models()
         tds.fg_update(models=models)
         g_scale = tds.config.g_scale * tds.h if tds.config.g_scale > 0 else 1.0
@@ -456,7 +464,7 @@ class GridCase:
         ss.switch_action(ss.exist.pflow_tds)
         ss.vars_to_models()
         ss.TDS.custom_event = True
-        self._last_step = None
+        self._past = []
 
     def freq_hz(self) -> np.ndarray:
         """Generator rotor frequencies, Hz, shape (n_gen,), in :attr:`gen_names` order.
