@@ -99,6 +99,11 @@ def fault_rows(t_s: float) -> list[Row]:
 
 
 QUICK = ("none", "loss5", "dup", "kill_defender", "forge_cmd", "restart_defender")
+#: ``--quick`` run length, s; a row that starts a process during the run takes
+#: QUICK_PROCESS_DURATION_S: a restarted node or the forger needs a few wall seconds (process
+#: start, discovery) to join, and the linear graph runs at about twice real time
+QUICK_DURATION_S = 12.0
+QUICK_PROCESS_DURATION_S = 30.0
 
 
 # --------------------------------------------------------------------------- bag reading
@@ -314,6 +319,11 @@ def restart_of(row: Row) -> bool:
     return bool(row.faults) and row.faults[0].get("restart_after_s") is not None
 
 
+def starts_a_process(row: Row) -> bool:
+    """Does the row start a process during the run (a restarted node, the forger)?"""
+    return restart_of(row) or (bool(row.faults) and row.faults[0]["kind"] == "forge")
+
+
 def run_duration(run_dir: Path) -> float:
     import yaml
     p = run_dir / "params" / "grid_sim.yaml"
@@ -338,9 +348,7 @@ def base_values(quick: bool, domain_id: int) -> dict:
                   "recorder": {"flush_period_s": FLUSH_PERIOD_S}},
     }
     if quick:
-        # 30 s: a restarted node needs a few wall seconds (process start, discovery) to rejoin,
-        # and without it the linear graph runs at several times real time
-        values["duration_s"] = 30.0
+        values["duration_s"] = QUICK_DURATION_S
         values["plant"] = {"type": "linear"}
         values["attack"] = {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0,
                             "buses": list(ct.ATTACK_BUSES)}
@@ -387,6 +395,8 @@ def run_study(out_dir: Path, work_dir: Path, quick: bool, only: list[str] | None
     for i, row in enumerate(refs + rows, 1):
         values = _merge(base, row.overrides)
         values = _merge(values, {"name": row.key, "faults": {"inject": row.faults, "seed": 1}})
+        if quick and starts_a_process(row):
+            values["duration_s"] = QUICK_PROCESS_DURATION_S
         if row.key == "nomit":
             values["controller"] = dict(values["controller"], enabled=False)
         run_dir = work_dir / row.key
@@ -458,7 +468,9 @@ def report_markdown(results: list[dict], quick: bool, base: dict, unmit: float |
              f"`evshield study faults{' --quick' if quick else ''}`: every row is one run of the ROS "
              f"graph ({plant} plant, {attack} attack of {base['attack']['magnitude_mw']:g} MW on buses "
              f"{', '.join(map(str, base['attack']['buses']))} from {base['attack']['start_s']:g} s, "
-             f"robust mixed gain, defender always engaged, {base['duration_s']:g} s) with one fault "
+             f"robust mixed gain, defender always engaged, {base['duration_s']:g} s"
+             + (f"; {QUICK_PROCESS_DURATION_S:g} s for a row that starts a process" if quick else "")
+             + ") with one fault "
              "injected by the node that owns the data (or the launcher, for process faults).", "",
              f"Unmitigated max |Δf|: {unmit:.4f} Hz." if unmit else "", "",
              "| fault | injected (s) | detected after (ms) | safe state after (ms) | max \\|Δf\\| Hz "
