@@ -255,3 +255,43 @@ def test_andes_keeps_no_debug_log_file():
     lg = logging.getLogger("andes")
     assert not any(isinstance(h, logging.FileHandler) for h in lg.handlers)
     assert not lg.isEnabledFor(logging.DEBUG)
+
+
+def test_prepare_takes_the_jacobian_refresh_out_of_the_step_bit_for_bit():
+    """prepare() between steps (as the plant node calls it, before the next inputs arrive) does
+    the due Jacobian refreshes ahead: the same frequencies to the bit, and none of the
+    periodic refreshes left inside advance()."""
+    runs = {}
+    for prepared in (False, True):
+        g = GridCase()
+        g.init()
+        ss = g.system
+        in_advance = [0]
+        j_update, advance = ss.j_update, g.advance
+
+        def counted_j_update(*args, _inner=j_update, **kwargs):
+            in_advance[0] += g._in_advance
+            return _inner(*args, **kwargs)
+
+        def flagged_advance(t_end_s, _inner=advance):
+            g._in_advance = 1
+            try:
+                _inner(t_end_s)
+            finally:
+                g._in_advance = 0
+
+        g._in_advance = 0
+        ss.j_update, g.advance = counted_j_update, flagged_advance
+        g.advance(DT_S)                      # the t = 0 step refreshes inside the step
+        base = in_advance[0]
+        y = []
+        for k in range(1, 31):
+            if prepared:
+                g.prepare()
+            g.set_attack([200.0 * np.sin(0.3 * k)] * 4)
+            g.advance((k + 1) * DT_S)
+            y.append(g.freq_hz())
+        runs[prepared] = (np.array(y), in_advance[0] - base)
+    (f, inside), (f_prep, inside_prep) = runs[False], runs[True]
+    assert np.array_equal(f, f_prep)
+    assert inside >= 3 and inside_prep == 0, (inside, inside_prep)
