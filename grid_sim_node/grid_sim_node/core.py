@@ -60,10 +60,6 @@ class Plant(Protocol):
     def advance(self, t_end_ns: int) -> None:
         """Integrate to ``t_end_ns`` holding the inputs."""
 
-    def prepare(self) -> None:
-        """Work of the next :meth:`advance` that does not need its inputs, done now (while the
-        plant waits for them); the integration is the same with or without it."""
-
     def freq_hz(self) -> np.ndarray:
         """(n_gen,) absolute generator frequencies, Hz."""
 
@@ -131,9 +127,6 @@ class LinearPlant:
             n -= j
         self.t_ns = t_end_ns
 
-    def prepare(self) -> None:
-        """Nothing to do ahead: a step is two matrix products."""
-
     def freq_hz(self) -> np.ndarray:
         return NOMINAL_FREQ_HZ + self._C @ self._x + self._DD @ self._v
 
@@ -160,9 +153,6 @@ class AndesPlant:
 
     def advance(self, t_end_ns: int) -> None:
         self.case.advance(t_end_ns / NS_PER_S)
-
-    def prepare(self) -> None:
-        self.case.prepare()
 
     def freq_hz(self) -> np.ndarray:
         return np.asarray(self.case.freq_hz(), dtype=float)
@@ -578,12 +568,6 @@ class GridSimCore:
             self.counters.attack_answers += 1
             self._attack_answered = True
         return ok
-
-    def prepare(self) -> None:
-        """Let the plant do ahead the part of the next :meth:`step` that needs no input
-        (:meth:`Plant.prepare`); call it after the frame is out, while the answers are awaited."""
-        if not self.done:
-            self.plant.prepare()
 
     @property
     def withheld(self) -> bool:

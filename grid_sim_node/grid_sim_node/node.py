@@ -297,9 +297,6 @@ class GridSimNode(Node):
             self._frame_wall_s += time.monotonic() - t0
             self._resends = 0
             self.publish_frame()
-            t0 = time.monotonic()
-            self.core.prepare()        # while the answers to this frame are on their way
-            self._frame_wall_s += time.monotonic() - t0
             if self.realtime and self.core.done:
                 self.finish(self.end_note())
             # lock-step: a withheld frame reached nobody, so nobody answers it: go on now

@@ -201,7 +201,6 @@ class GridCase:
         #: (x, y, h) at the start of the last two accepted steps, newest first, for
         #: :meth:`_itm_step`'s predictor
         self._past: list[tuple[np.ndarray, np.ndarray, float]] = []
-        self._prepared = False              # prepare() refreshed the Jacobian for the next step
         self._initialized = True
 
     def _require_init(self):
@@ -269,9 +268,11 @@ class GridCase:
         while t_end_s - dae.t > 1e-9:
             h = min(self.step_s, t_end_s - dae.t)
             self._steps += 1
-            if self._steps % JACOBIAN_REFRESH_STEPS == 0 and not self._prepared:
-                self._refresh_jacobian()
-            self._prepared = False
+            if self._steps % JACOBIAN_REFRESH_STEPS == 0:
+                # ANDES reuses the t = 0 Jacobian until a step fails; a fresher one
+                # saves about one Newton iteration per step (profiled: -25 % time).
+                ss.j_update(models=models)
+                tds.solver.worker.factorize = True
             for attempt in range(7):
                 tds.h = h
                 dae.t += h
@@ -287,25 +288,6 @@ class GridCase:
             self._past = [(tds.x0.copy(), tds.y0.copy(), h)] + self._past[:1]
             ss.b_update(models)
             tds.do_switch()
-
-    def prepare(self) -> None:
-        """Do now what the next :meth:`advance` would do first: the Jacobian refresh due at
-        its first step (every :data:`JACOBIAN_REFRESH_STEPS` steps, about 1 ms).
-
-        The Jacobian does not depend on the EV and attack set-points (constant-power loads),
-        so the integration is bit for bit the same; a plant that waits for its inputs calls
-        this while it waits, which takes the refresh out of the step that follows.
-        """
-        self._require_init()
-        if (self._steps + 1) % JACOBIAN_REFRESH_STEPS == 0 and not self._prepared:
-            self._refresh_jacobian()
-            self._prepared = True
-
-    def _refresh_jacobian(self) -> None:
-        # ANDES reuses the t = 0 Jacobian until a step fails; a fresher one
-        # saves about one Newton iteration per step (profiled: -25 % time).
-        self.system.j_update(models=self.system.exist.pflow_tds)
-        self.system.TDS.solver.worker.factorize = True
 
     def _step(self, predict: bool) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
