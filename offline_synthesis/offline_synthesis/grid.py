@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case_spec import NEW_ENGLAND, case_digest, quiet_andes_logging, resolve_case  # noqa: F401 (case_digest: API)
+from .case_spec import (NEW_ENGLAND, case_digest,  # noqa: F401 (case_digest: API)
+                        quiet_andes_logging, resolve_case)
 from .errors import CaseError, DimensionError
 from .linear import LinearModel
 
@@ -341,14 +342,15 @@ class GridCase:
 
         ANDES's ``ImplicitIter.step`` (same Jacobian refreshes, residuals, anti-windup
         resets and tolerance on the largest increment) with two differences: Newton starts
-        from the extrapolation of the last accepted steps (quadratic through the last three
-        points when the steps were equal, else linear) when ``predict`` is set and no event
-        is pending, instead of from the last state; and there is no
+        from the extrapolation of the last accepted steps of the same size (quadratic through
+        the last three points, linear through two) when ``predict`` is set and no event is
+        pending, instead of from the last state (after steps of other sizes, as with
+        ``input_timing: exact``, an extrapolation saved nothing); and there is no
         line search (ANDES 2.0 enables one; a step that does not converge is halved by
         :meth:`advance` instead).  From the last state, Newton needed two iterations per step
         while the frequencies moved, and ANDES's line search spent three more residual
         evaluations per step where the residual was already at rounding level, when nothing
-        moved; here a step costs 2.03 residual evaluations against 3.2 (2.7 against 4.3 ms
+        moved; here a step costs 2.02 residual evaluations against 3.2 (2.7 against 4.3 ms
         per step on this machine; linear extrapolation alone: 2.1), and the frequencies stay
         within 5e-7 Hz of ANDES's step (800 MW static and frequency-feedback attacks, 15-20 s;
         ``tests/test_grid.py::test_predicted_newton_step_matches_andes_own_step``).  On failure
@@ -365,16 +367,17 @@ class GridCase:
         tds.x0[:] = dae.x
         tds.y0[:] = dae.y
         tds.f0[:] = dae.f
-        past = self._past
-        if predict and past and not tds.custom_event:
-            if len(past) == 2 and tds.h == past[0][2] == past[1][2]:
-                # quadratic through the last three points: x + (x - x1) + ((x - x1) - (x1 - x2))
-                dae.x[:] = 3.0 * dae.x - 3.0 * past[0][0] + past[1][0]
-                dae.y[:] = 3.0 * dae.y - 3.0 * past[0][1] + past[1][1]
-            else:
-                ratio = tds.h / past[0][2]
-                dae.x += ratio * (dae.x - past[0][0])
-                dae.y += ratio * (dae.y - past[0][1])
+        past = self._past if predict and not tds.custom_event else []
+        # how many of the last accepted steps, newest first, had this step's size
+        same = next((k for k, p in enumerate(past) if abs(p[2] - tds.h) > 1e-6 * tds.h), len(past))
+        if same == 2:
+            # quadratic through the last three points: x + (x - x1) + ((x - x1) - (x1 - x2))
+            dae.x[:] = 3.0 * dae.x - 3.0 * past[0][0] + past[1][0]
+            dae.y[:] = 3.0 * dae.y - 3.0 * past[0][1] + past[1][1]
+            ss.vars_to_models()
+        elif same == 1:
+            dae.x += dae.x - past[0][0]
+            dae.y += dae.y - past[0][1]
             ss.vars_to_models()
         tds.fg_update(models=models)
         g_scale = tds.config.g_scale * tds.h if tds.config.g_scale > 0 else 1.0

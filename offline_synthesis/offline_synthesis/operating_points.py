@@ -73,8 +73,8 @@ from typing import Callable
 
 import numpy as np
 
-from .case_spec import quiet_andes_logging
 from .case_build import XLSX_TIMESTAMP, write_reproducible  # noqa: F401 (re-exported)
+from .case_spec import quiet_andes_logging
 from .errors import CaseError
 from .grid import DEFAULT_CASE, S_BASE_MVA, GridCase
 

@@ -207,9 +207,11 @@ def test_low_voltage_conversion_leaves_a_normal_run_unchanged(monkeypatch):
     assert np.array_equal(f, run())
 
 
-def _attack_run(g: GridCase, feedback: bool, n: int = 400) -> tuple[np.ndarray, float]:
+def _attack_run(g: GridCase, feedback: bool, substeps: bool, n: int = 400):
     """Frequencies (n, n_gen) of 4 x 200 MW from t = 0.5 s, static or following the mean
-    frequency (saturated, as attack 3), and residual evaluations per step."""
+    frequency (saturated, as attack 3), and residual evaluations per frame.  ``substeps``:
+    every third frame in steps of 3 and 7 ms, with the EV set-points changed at each (the
+    plant's ``input_timing: exact``)."""
     tds = g.system.TDS
     calls = [0]
     fg_update = tds.fg_update
@@ -225,25 +227,34 @@ def _attack_run(g: GridCase, feedback: bool, n: int = 400) -> tuple[np.ndarray, 
             df = float(np.mean(g.freq_hz())) - 60.0
             share = np.clip(-df / 0.05, -1.0, 1.0) + (0.25 if k < 60 else 0.0) if feedback else 1.0
             g.set_attack([200.0 * share] * 4)
+        if substeps and k % 3 == 0:
+            for ms in (3, 7):
+                g.set_ev(np.full(len(g.ev_buses), 20.0 * np.sin(0.1 * k + ms)), np.zeros(len(g.ev_buses)))
+                g.advance(k * DT_S + ms * 1e-3)
         g.advance((k + 1) * DT_S)
         y.append(g.freq_hz())
     return np.array(y), calls[0] / n
 
 
-@pytest.mark.parametrize("feedback", [False, True], ids=["static", "frequency_feedback"])
-def test_predicted_newton_step_matches_andes_own_step(feedback):
+@pytest.mark.parametrize("feedback, substeps", [(False, False), (True, False), (False, True)],
+                         ids=["static", "frequency_feedback", "static_substeps"])
+def test_predicted_newton_step_matches_andes_own_step(feedback, substeps):
     """advance()'s Newton loop (extrapolated start, no line search) against ANDES's own
     ImplicitIter.step on the same case: the frequencies within 1e-5 Hz (issue 14's bound on
-    a cheaper ANDES step), with fewer residual evaluations per step."""
+    a cheaper ANDES step), with fewer residual evaluations per step; with steps of changing
+    size (no extrapolation there) no more than ANDES's."""
     ours, andes_own = GridCase(), GridCase()
     for g in (ours, andes_own):
         g.init()
     andes_own._itm_step = lambda predict: andes_own.system.TDS.itm_step()
-    f, evals = _attack_run(ours, feedback)
-    f_ref, evals_ref = _attack_run(andes_own, feedback)
+    f, evals = _attack_run(ours, feedback, substeps)
+    f_ref, evals_ref = _attack_run(andes_own, feedback, substeps)
     assert np.abs(f_ref - 60.0).max() > 0.05                  # the attack moved the machines
     assert np.abs(f - f_ref).max() < 1e-5
-    assert evals < 2.5 < 3.0 <= evals_ref, (evals, evals_ref)
+    if substeps:
+        assert evals <= 1.02 * evals_ref, (evals, evals_ref)
+    else:
+        assert evals < 2.5 < 3.0 <= evals_ref, (evals, evals_ref)
 
 
 def test_andes_keeps_no_debug_log_file():
