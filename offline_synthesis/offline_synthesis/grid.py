@@ -199,9 +199,6 @@ class GridCase:
         self._low_v = np.zeros(self._base_uid.size, dtype=bool)
         self._omega_addr = ss.GENROU.omega.a.copy()
         self._steps = 0
-        #: (x, y, h) at the start of the last two accepted steps, newest first, for
-        #: :meth:`_itm_step`'s predictor
-        self._past: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._initialized = True
 
     def _require_init(self):
@@ -253,8 +250,7 @@ class GridCase:
         Implicit trapezoidal steps of :attr:`step_s` (the last one shortened
         to land on ``t_end_s`` exactly), driven directly rather than through
         ``TDS.run`` (whose per-call set-up costs more than a step); a step
-        that does not converge is retried at half size, down to 1/64 of it,
-        without the predictor of :meth:`_itm_step`.
+        that does not converge is retried at half size, down to 1/64 of it.
         The Jacobian is refreshed every :data:`JACOBIAN_REFRESH_STEPS` steps.
 
         Raises
@@ -274,10 +270,10 @@ class GridCase:
                 # saves about one Newton iteration per step (profiled: -25 % time).
                 ss.j_update(models=models)
                 tds.solver.worker.factorize = True
-            for attempt in range(7):
+            for _ in range(7):
                 tds.h = h
                 dae.t += h
-                if self._step(predict=attempt == 0):
+                if self._step():
                     break
                 dae.t -= h
                 h *= 0.5
@@ -286,11 +282,10 @@ class GridCase:
                 ss.vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
-            self._past = [(tds.x0.copy(), tds.y0.copy(), h)] + self._past[:1]
             ss.b_update(models)
             tds.do_switch()
 
-    def _step(self, predict: bool) -> bool:
+    def _step(self) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
 
         A case load is a constant power at or above :data:`LOW_VOLTAGE_PU` and,
@@ -303,11 +298,11 @@ class GridCase:
         its present voltage, until it converges.  Returns whether it converged.
         """
         dae = self.system.dae
-        if self._itm_step(predict):
-            return self._settle_load_modes(predict)
+        if self._itm_step():
+            return self._settle_load_modes()
         modes = self._low_v.copy()
         self._set_load_modes(np.ones_like(modes), v_pu=dae.y[self._base_vaddr])
-        if self._base_uid.size and self._itm_step(predict):
+        if self._base_uid.size and self._itm_step():
             order = np.argsort(dae.y[self._base_vaddr])
             self._restore_step()
             low = modes.copy()
@@ -316,12 +311,12 @@ class GridCase:
                     continue
                 low[k] = True
                 self._set_load_modes(low)
-                if self._itm_step(predict):
-                    return self._settle_load_modes(predict)
+                if self._itm_step():
+                    return self._settle_load_modes()
         self._set_load_modes(modes)
         return False
 
-    def _settle_load_modes(self, predict: bool) -> bool:
+    def _settle_load_modes(self) -> bool:
         """Re-solve a converged step until the load modes match its voltages."""
         for _ in range(LOAD_MODE_PASSES):
             want = self.system.dae.y[self._base_vaddr] < LOW_VOLTAGE_PU
@@ -330,31 +325,28 @@ class GridCase:
             prev = self._low_v.copy()
             self._restore_step()
             self._set_load_modes(want)
-            if not self._itm_step(predict):
+            if not self._itm_step():
                 # e.g. a converted load whose voltage is back above the limit but
                 # cannot be a constant power yet: keep the modes that converged
                 self._set_load_modes(prev)
-                return self._itm_step(predict)
+                return self._itm_step()
         return True
 
-    def _itm_step(self, predict: bool) -> bool:
+    def _itm_step(self) -> bool:
         """One implicit trapezoid step of ``TDS.h`` by Newton's method; returns whether it converged.
 
-        ANDES's ``ImplicitIter.step`` (same Jacobian refreshes, residuals, anti-windup
-        resets and tolerance on the largest increment) with two differences: Newton starts
-        from the extrapolation of the last accepted steps of the same size (quadratic through
-        the last three points, linear through two) when ``predict`` is set and no event is
-        pending, instead of from the last state (after steps of other sizes, as with
-        ``input_timing: exact``, an extrapolation saved nothing); and there is no
-        line search (ANDES 2.0 enables one; a step that does not converge is halved by
-        :meth:`advance` instead).  From the last state, Newton needed two iterations per step
-        while the frequencies moved, and ANDES's line search spent three more residual
-        evaluations per step where the residual was already at rounding level, when nothing
-        moved; here a step costs 2.02 residual evaluations against 3.2 (2.7 against 4.3 ms
-        per step on this machine; linear extrapolation alone: 2.1), and the frequencies stay
-        within 5e-7 Hz of ANDES's step (800 MW static and frequency-feedback attacks, 15-20 s;
-        ``tests/test_grid.py::test_predicted_newton_step_matches_andes_own_step``).  On failure
-        the step's start is restored.
+        ANDES's ``ImplicitIter.step`` (same start, Jacobian refreshes, residuals, anti-windup
+        resets and tolerance on the largest increment) without its line search, which ANDES
+        2.0 enables: where the residual is already at rounding level (nothing moves, e.g.
+        before an attack) its merit test never passes and it spent three more residual
+        evaluations per step.  A step that does not converge is halved by :meth:`advance`
+        instead.  The default run's inputs replayed: 2.11 residual evaluations per step
+        against 2.60 (-13 % stepping time); frequencies within 1e-5 Hz of ANDES's step, also
+        with exciters on their limits (``tests/test_grid.py``,
+        ``tests/test_static_exciter_case.py``).  Starting Newton from an extrapolation of the
+        last steps saved another 8 % but let the stabilizer-less static-exciter case's field
+        voltages past their limits (0.10 pu), so it is not done.  On failure the step's start
+        is restored.
         """
         from kvxopt import matrix
 
@@ -367,18 +359,6 @@ class GridCase:
         tds.x0[:] = dae.x
         tds.y0[:] = dae.y
         tds.f0[:] = dae.f
-        past = self._past if predict and not tds.custom_event else []
-        # how many of the last accepted steps, newest first, had this step's size
-        same = next((k for k, p in enumerate(past) if abs(p[2] - tds.h) > 1e-6 * tds.h), len(past))
-        if same == 2:
-            # quadratic through the last three points: x + (x - x1) + ((x - x1) - (x1 - x2))
-            dae.x[:] = 3.0 * dae.x - 3.0 * past[0][0] + past[1][0]
-            dae.y[:] = 3.0 * dae.y - 3.0 * past[0][1] + past[1][1]
-            ss.vars_to_models()
-        elif same == 1:
-            dae.x += dae.x - past[0][0]
-            dae.y += dae.y - past[0][1]
-            ss.vars_to_models()
         tds.fg_update(models=models)
         g_scale = tds.config.g_scale * tds.h if tds.config.g_scale > 0 else 1.0
         while True:
@@ -467,7 +447,6 @@ class GridCase:
         ss.switch_action(ss.exist.pflow_tds)
         ss.vars_to_models()
         ss.TDS.custom_event = True
-        self._past = []
 
     def freq_hz(self) -> np.ndarray:
         """Generator rotor frequencies, Hz, shape (n_gen,), in :attr:`gen_names` order.

@@ -238,23 +238,23 @@ def _attack_run(g: GridCase, feedback: bool, substeps: bool, n: int = 400):
 
 @pytest.mark.parametrize("feedback, substeps", [(False, False), (True, False), (False, True)],
                          ids=["static", "frequency_feedback", "static_substeps"])
-def test_predicted_newton_step_matches_andes_own_step(feedback, substeps):
-    """advance()'s Newton loop (extrapolated start, no line search) against ANDES's own
+def test_newton_step_without_line_search_matches_andes_own_step(feedback, substeps):
+    """advance()'s Newton loop (ANDES's step without its line search) against ANDES's own
     ImplicitIter.step on the same case: the frequencies within 1e-5 Hz (issue 14's bound on
-    a cheaper ANDES step), with fewer residual evaluations per step; with steps of changing
-    size (no extrapolation there) no more than ANDES's."""
+    a cheaper ANDES step), with fewer residual evaluations per step (the line search's
+    backtracks before the attack), and no more where every step moves (sub-steps)."""
     ours, andes_own = GridCase(), GridCase()
     for g in (ours, andes_own):
         g.init()
-    andes_own._itm_step = lambda predict: andes_own.system.TDS.itm_step()
+    andes_own._itm_step = andes_own.system.TDS.itm_step
     f, evals = _attack_run(ours, feedback, substeps)
     f_ref, evals_ref = _attack_run(andes_own, feedback, substeps)
     assert np.abs(f_ref - 60.0).max() > 0.05                  # the attack moved the machines
     assert np.abs(f - f_ref).max() < 1e-5
     if substeps:
-        assert evals <= 1.02 * evals_ref, (evals, evals_ref)
+        assert evals <= evals_ref, (evals, evals_ref)
     else:
-        assert evals < 2.5 < 3.0 <= evals_ref, (evals, evals_ref)
+        assert evals < 0.95 * evals_ref, (evals, evals_ref)   # 3.1 against 3.5
 
 
 def test_andes_keeps_no_debug_log_file():
