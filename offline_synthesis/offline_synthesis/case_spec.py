@@ -217,12 +217,15 @@ def quiet_andes_logging() -> None:
     """ANDES's logger as every routine here wants it: errors to the terminal, no log file.
 
     ``andes.config_logger`` by default also writes every DEBUG record (two per integration
-    step) to a fresh ``<tmp>/andes-XXXXXXXX/andes.log`` that nothing removes; the logger's
-    level WARNING keeps those records from being made at all (``_Unsupported`` reads a
-    warning)."""
+    step) to a fresh ``<tmp>/andes-XXXXXXXX/andes.log`` that nothing removes, and it makes
+    that folder on every call unless given a ``log_path`` (even with ``file=False``); the
+    logger's level WARNING keeps those records from being made at all (``_Unsupported``
+    reads a warning)."""
+    import os
+
     import andes
 
-    andes.config_logger(stream_level=logging.ERROR, file=False)
+    andes.config_logger(stream_level=logging.ERROR, file=False, log_path=os.devnull)
     logging.getLogger("andes").setLevel(logging.WARNING)
 
 

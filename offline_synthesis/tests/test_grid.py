@@ -258,11 +258,16 @@ def test_newton_step_without_line_search_matches_andes_own_step(feedback, subste
 
 
 def test_andes_keeps_no_debug_log_file():
-    """A case load leaves nothing in <tmp>/andes-*: the ANDES logger has no file handler and
-    makes no DEBUG records."""
+    """A case load leaves nothing in <tmp>/andes-*: no new folder, the ANDES logger has no
+    file handler and makes no DEBUG records."""
     import logging
+    import tempfile
+    from pathlib import Path
 
+    tmp = Path(tempfile.gettempdir())
+    before = set(tmp.glob("andes-*"))
     GridCase()
+    assert not set(tmp.glob("andes-*")) - before
     lg = logging.getLogger("andes")
     assert not any(isinstance(h, logging.FileHandler) for h in lg.handlers)
     assert not lg.isEnabledFor(logging.DEBUG)
