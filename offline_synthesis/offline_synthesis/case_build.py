@@ -54,7 +54,9 @@ def _quiet():
     return contextlib.redirect_stdout(io.StringIO())
 
 
-def _load(path) -> object:
+def load_system(path) -> object:
+    """The ANDES system of a case file, loaded quietly with ``setup=False`` (devices can be
+    added or changed before ``setup()``)."""
     import andes
 
     quiet_andes_logging()
@@ -130,7 +132,7 @@ def static_exciter_system(base_case=None, *, sexs=None, governor=None, pss=None)
     """
     from .grid import DEFAULT_CASE
 
-    ss = _load(base_case if base_case is not None else DEFAULT_CASE)
+    ss = load_system(base_case if base_case is not None else DEFAULT_CASE)
     sexs = {**SEXS_PARAMS, **(sexs or {})}
     governor = {**GOVERNOR_PARAMS, **(governor or {})}
     pss = {**PSS_PARAMS, **(pss or {})}

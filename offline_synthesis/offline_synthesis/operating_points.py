@@ -73,8 +73,7 @@ from typing import Callable
 
 import numpy as np
 
-from .case_build import XLSX_TIMESTAMP, write_reproducible  # noqa: F401 (re-exported)
-from .case_spec import quiet_andes_logging
+from .case_build import XLSX_TIMESTAMP, load_system, write_reproducible  # noqa: F401 (re-exported)
 from .errors import CaseError
 from .grid import DEFAULT_CASE, S_BASE_MVA, GridCase
 
@@ -141,17 +140,9 @@ def operating_point_files(target_mw: float, case_dir=None, gain_dir=None) -> Ope
 
 
 # ----------------------------------------------------------------- case files
-def _load_case(path: Path):
-    import andes
-
-    quiet_andes_logging()
-    with _quiet():
-        return andes.load(str(path), setup=False, no_output=True, default_config=True)
-
-
 def case_total_load(case_path=None) -> tuple[float, float]:
     """Total ``PQ`` load of a case file, (MW, Mvar), as written in the file."""
-    ss = _load_case(Path(case_path) if case_path is not None else Path(str(DEFAULT_CASE)))
+    ss = load_system(Path(case_path) if case_path is not None else Path(str(DEFAULT_CASE)))
     return (float(np.sum(ss.PQ.p0.v)) * S_BASE_MVA, float(np.sum(ss.PQ.q0.v)) * S_BASE_MVA)
 
 
@@ -202,7 +193,7 @@ def scale_case(target_mw: float, out_path, base_case=None, *, scale_ratings: boo
     base = Path(base_case) if base_case is not None else Path(str(DEFAULT_CASE))
     if not base.is_file():
         raise CaseError(f"base case not found: {base}")
-    ss = _load_case(base)
+    ss = load_system(base)
     base_mw = float(np.sum(ss.PQ.p0.v)) * S_BASE_MVA
     if not base_mw > 0:
         raise CaseError(f"base case {base.name} has no load to scale ({base_mw} MW)")

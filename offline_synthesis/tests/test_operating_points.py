@@ -49,7 +49,7 @@ def test_scale_case_rule_and_reproducible_bytes(target, tmp_path):
     p_mw, q_mvar = op.case_total_load(out)
     assert p_mw == pytest.approx(target, abs=0.1)
     k = target / op.BASE_LOAD_MW
-    base, scaled = op._load_case(DEFAULT_CASE), op._load_case(out)
+    base, scaled = op.load_system(DEFAULT_CASE), op.load_system(out)
     assert q_mvar == pytest.approx(k * op.case_total_load(BASE_CASE)[1], abs=0.1)
     for name in ("PV", "Slack"):
         for pname in ("p0",) + op.STATIC_GEN_RATINGS:

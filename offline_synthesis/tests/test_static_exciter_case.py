@@ -47,7 +47,7 @@ def test_case_file_rebuilds_to_the_same_bytes(tmp_path):
 
 
 def test_same_network_loads_machines_and_governor_droops():
-    base, new = case_build._load(DEFAULT_CASE), case_build._load(CASE)
+    base, new = case_build.load_system(DEFAULT_CASE), case_build.load_system(CASE)
     for model in ("Bus", "Line", "PQ", "PV", "Slack", "Shunt", "GENROU"):
         for name, param in getattr(base, model).num_params.items():
             np.testing.assert_array_equal(getattr(getattr(new, model), name).v, param.v,
