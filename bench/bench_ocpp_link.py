@@ -10,7 +10,11 @@ For 19 and for 76 stations (1 and 4 per EV bus), in one invocation: the CSMS of
   sustained when >= 99 % of the rounds complete with every station's report and the round
   p99 stays within the period;
 * **no network**: the bridge's own modelled path (``CmsBridge.process``: split, quantize,
-  build the OCPP payloads) per frame, the reference.
+  build the OCPP payloads) per frame, the reference;
+* **station round trip** (19 stations): each station's request-out -> answer-in time, the
+  delay a lock-step run stamps on its set-point, averaged over the round's stations; rounds
+  8 ms apart (a plant step), CSMS and stations at ``SCHED_FIFO`` as in a run (where
+  permitted), the stations in 1 and in 2 processes.
 
     python bench/bench_ocpp_link.py [--profile 2] [--rounds 500] [--seconds 5]
 """
@@ -33,6 +37,7 @@ from cms_ocpp_bridge.core import CmsBridge, CmsConfig
 from cms_ocpp_bridge.csms import Csms, LinkConfig
 from cms_ocpp_bridge.link import LinkSession, station_ids
 from cms_ocpp_bridge.pki import make_pki
+from evshield.launcher import FIFO_PRIORITY
 from evshield_base import contract
 
 CADENCES_HZ = (100, 50, 25)
@@ -59,7 +64,7 @@ def no_network_ms(per_bus: int, frames: int = 2000) -> np.ndarray:
 class Link:
     """CSMS here + one evcs_sim process with every station."""
 
-    def __init__(self, per_bus: int, profile: int, work: Path):
+    def __init__(self, per_bus: int, profile: int, work: Path, processes: int = 1):
         self.ids = station_ids(contract.EV_BUSES, per_bus)
         self.session = LinkSession(bridge(per_bus))
         pki = make_pki(work / "pki", self.ids)
@@ -78,13 +83,15 @@ class Link:
                      "cert_file": str(pki.station_cert(sid)) if profile == 3 else None,
                      "key_file": str(pki.station_key(sid)) if profile == 3 else None}
                     for i, sid in enumerate(self.ids)]
-        cfg = work / "stations.json"
-        cfg.write_text(json.dumps({"url": f"{'ws' if profile == 1 else 'wss'}://127.0.0.1:{port}",
-                                   "security_profile": profile, "ca_file": str(pki.ca_file),
-                                   "stations": stations}))
-        os.chmod(cfg, 0o600)
-        self.proc = subprocess.Popen([sys.executable, "-m", "evcs_sim", "--config", str(cfg)],
-                                     stderr=subprocess.DEVNULL)
+        self.procs = []
+        for k in range(processes):          # as evshield run splits them
+            cfg = work / f"stations-{k}.json"
+            cfg.write_text(json.dumps({"url": f"{'ws' if profile == 1 else 'wss'}://127.0.0.1:{port}",
+                                       "security_profile": profile, "ca_file": str(pki.ca_file),
+                                       "stations": stations[k::processes]}))
+            os.chmod(cfg, 0o600)
+            self.procs.append(subprocess.Popen([sys.executable, "-m", "evcs_sim", "--config",
+                                                str(cfg)], stderr=subprocess.DEVNULL))
         missing = self.csms.wait_booted(60.0)
         if missing:
             self.close()
@@ -97,14 +104,26 @@ class Link:
 
     def send(self, seq: int, u: np.ndarray) -> float:
         t0 = time.perf_counter()
-        self.csms.submit(seq, seq * 10_000_000, self.session.payloads(
+        self.csms.submit(seq, seq * 10_000_000, *self.session.payloads(
             seq, seq * 10_000_000, u, self.csms.connected_mask()))
         return t0
 
+    def fifo(self) -> bool:
+        """Every thread of this process and of the station processes at ``SCHED_FIFO`` 10, as
+        ``ros.priority: fifo`` runs them; False where not permitted."""
+        try:
+            for pid in [os.getpid()] + [p.pid for p in self.procs]:
+                for tid in os.listdir(f"/proc/{pid}/task"):
+                    os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+            return True
+        except (OSError, AttributeError):
+            return False
+
     def close(self):
         self.csms.stop()
-        self.proc.terminate()
-        self.proc.wait(10)
+        for p in self.procs:
+            p.terminate()
+            p.wait(10)
 
 
 def back_to_back(link: Link, rounds: int, seq0: int) -> tuple[np.ndarray, float]:
@@ -118,6 +137,45 @@ def back_to_back(link: Link, rounds: int, seq0: int) -> tuple[np.ndarray, float]
         lat.append(link.rounds[seq0 + k] - t0)
     wall = time.perf_counter() - t_start
     return np.array(lat) * 1e3, rounds * len(link.ids) / wall
+
+
+def station_rtt(link: Link, rounds: int, seq0: int, gap_s: float = 0.008) -> np.ndarray:
+    """(rounds,) mean over the stations of each round's request-out -> answer-in time, ms."""
+    rng = np.random.default_rng(3)
+    for k in range(rounds):
+        link.done.clear()
+        link.send(seq0 + k, rng.uniform(-5, 5, 2 * len(contract.EV_BUSES)))
+        link.done.wait(5.0)
+        time.sleep(gap_s)
+    return np.array([np.nanmean(link.results[seq0 + k].rtt_s) for k in range(rounds)]) * 1e3
+
+
+def rtt_rows(profile: int, rounds: int) -> list[tuple[int, bool, np.ndarray]]:
+    """Station round trips with the 19 stations in 1 and in 2 processes (in a child process
+    each, so that SCHED_FIFO ends with it)."""
+    out = []
+    for n in (1, 2):
+        r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--rtt-only", str(n),
+                            "--profile", str(profile), "--rounds", str(rounds)],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"bench_ocpp_link: the station round-trip run failed: {r.stderr.strip()[-300:]}")
+        d = json.loads(r.stdout)
+        out.append((n, d["fifo"], np.array(d["rtt_ms"])))
+    return out
+
+
+def _rtt_only(processes: int, profile: int, rounds: int) -> int:
+    with tempfile.TemporaryDirectory(prefix="bench_ocpp_") as tmp:
+        link = Link(1, profile, Path(tmp), processes)
+        try:
+            fifo = link.fifo()
+            station_rtt(link, 50, 0)                            # warm-up
+            rtt = station_rtt(link, rounds, 1000)
+        finally:
+            link.close()
+    print(json.dumps({"fifo": fifo, "rtt_ms": rtt.tolist()}))
+    return 0
 
 
 def paced(link: Link, hz: float, seconds: float, seq0: int) -> dict:
@@ -145,7 +203,10 @@ def main() -> int:
     ap.add_argument("--profile", type=int, default=2, choices=(1, 2, 3))
     ap.add_argument("--rounds", type=int, default=500, help="back-to-back rounds per size")
     ap.add_argument("--seconds", type=float, default=5.0, help="paced run per cadence, s")
+    ap.add_argument("--rtt-only", type=int, metavar="PROCESSES", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.rtt_only:
+        return _rtt_only(args.rtt_only, args.profile, args.rounds)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_ocpp_") as tmp:
         for per_bus in (1, 4):
@@ -162,7 +223,8 @@ def main() -> int:
             finally:
                 link.close()
             rows.append((len(link.ids), ref, lat, rps, paced_rows, stats))
-    print(f"OCPP 2.1 link, security profile {args.profile}, CSMS + evcs_sim process on 127.0.0.1, "
+    rtts = rtt_rows(args.profile, args.rounds)
+    print(f"OCPP 2.1 link, security profile {args.profile}, CSMS + evcs_sim process(es) on 127.0.0.1, "
           f"{os.cpu_count()} cores")
     print()
     print("| stations | no network: bridge per frame p50 / p99 ms | link: requests/s | round p50 / p99 / max ms "
@@ -180,6 +242,12 @@ def main() -> int:
         for r in paced_rows:
             print(f"| {n} | {r['hz']:g} | {r['rounds']} | {r['complete']} | {r['p50_ms']:.2f} / "
                   f"{r['p99_ms']:.2f} | {'yes' if r['sustained'] else 'no'} |")
+    print()
+    print("| station processes (19 stations) | scheduling | station round trip, mean of a round: p50 / p90 ms |")
+    print("|---:|---|---:|")
+    for n, fifo, rtt in rtts:
+        print(f"| {n} | {'SCHED_FIFO ' + str(FIFO_PRIORITY) if fifo else 'normal (FIFO not permitted)'} | "
+              f"{np.percentile(rtt, 50):.2f} / {np.percentile(rtt, 90):.2f} |")
     return 0
 
 

@@ -40,7 +40,8 @@ ocpp:
   transport: websocket
   security_profile: 2       # 1 plain ws (loopback only), 2 TLS + Basic auth, 3 mutual TLS
   stations_per_bus: 1
-  processes: 2              # station processes (one per core here: steadier round trips)
+  processes: 1              # station processes: one (the CSMS has the other core; measured
+                            # 1.6 ms mean round trip against 1.9-2.3 ms with two)
   answer_timeout_s: 0.25    # a round waits this long for its stations' reports (wall s)
 
 nodes:

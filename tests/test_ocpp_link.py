@@ -62,7 +62,7 @@ class Link:
 
     def round(self, seq, stamp_ns, u):
         """Send frame ``seq`` and wait for its round."""
-        self.csms.submit(seq, stamp_ns, self.session.payloads(seq, stamp_ns, u,
+        self.csms.submit(seq, stamp_ns, *self.session.payloads(seq, stamp_ns, u,
                                                               self.csms.connected_mask()))
         with self.cond:
             assert self.cond.wait_for(lambda: seq in self.rounds, 5.0), f"round {seq} never ended"

@@ -3,9 +3,11 @@
 No ROS import.  :class:`Csms` runs an asyncio event loop in a thread of its own with a
 ``websockets`` server on 127.0.0.1 (subprotocol ``ocpp2.1``) and one ``ocpp.v21.ChargePoint``
 per connected charging station (:mod:`evcs_sim`).  The ROS side calls :meth:`Csms.submit`
-with one frame's ``SetChargingProfile`` payloads; each station gets the newest set-point only
-(a mailbox of depth one: a set-point superseded before it went out is dropped, and nothing is
-queued across a disconnect).  A station answers with what it now applies in the answer's
+with one frame's ``SetChargingProfile`` payloads and their order (the bridge's: largest change
+first); the set-points are written on the sockets back to back in that order, in one loop
+callback (no task or await per station).  Each station has one call in flight at most (OCPP-J)
+and gets the newest set-point only (a mailbox of depth one: a set-point superseded before it
+went out is dropped, and nothing is queued across a disconnect).  A station answers with what it now applies in the answer's
 ``customData`` (``appliedW``, ``appliedVar``, ``frameSeq``), then reports the same power in a
 ``TransactionEvent`` (Updated, meter values), which the CSMS answers and cross-checks against
 the answer (``meter_mismatches``).  The round ends on the answers: when every station that got
@@ -134,9 +136,43 @@ def _make_station_class():
             self.idx, self.csms = idx, csms
             self.booted = False
             self.mailbox = None                 # (seq, uid, json text) of the newest set-point
-            self.wake = asyncio.Event()
-            self.pending: dict[str, asyncio.Future] = {}   # uid -> answer of a set-point
+            self.inflight = None                # (seq, uid, timer) of the set-point out now
             self.reports = 0
+
+        def offer(self, seq, uid, text):
+            """Send this set-point now, or (one still awaiting its answer: OCPP allows one call
+            in flight) keep it as the next, dropping an older one that never went out."""
+            if self.inflight is None:
+                self._send_setpoint(seq, uid, text)
+                return
+            if self.mailbox is not None:
+                self.csms._drop(self.idx, self.mailbox[0])
+                self.csms.counters["superseded"] += 1
+            self.mailbox = (seq, uid, text)
+
+        def _send_setpoint(self, seq, uid, text):
+            """Write one set-point on the socket, here and now (no task, no await: a round's
+            sends run back to back in one loop callback)."""
+            conn = self._connection
+            timer = asyncio.get_running_loop().call_later(self._response_timeout,
+                                                          self._no_answer, uid)
+            self.inflight = (seq, uid, timer)
+            self.csms._sent(self.idx, seq)
+            if not write_text(conn, text):
+                self._no_answer(uid)
+
+        def _no_answer(self, uid):
+            """The set-point in flight got no answer in time (or could not be written)."""
+            if self.inflight is None or self.inflight[1] != uid:
+                return
+            self.inflight[2].cancel()
+            self.inflight = None
+            self._send_next()
+
+        def _send_next(self):
+            item, self.mailbox = self.mailbox, None
+            if item is not None:
+                self._send_setpoint(*item)
 
         async def route_message(self, raw_msg):
             """The hot path (set-point answers and reports) without ocpp's generic (de)serialization,
@@ -147,18 +183,27 @@ def _make_station_class():
             except (ValueError, TypeError, IndexError, KeyError):
                 kind = None
             if kind in (3, 4) and len(msg) >= 3:               # CallResult / CallError
-                fut = self.pending.pop(msg[1], None)
-                if fut is not None and not fut.done():
-                    fut.set_result(msg)
+                if self.inflight is not None and msg[1] == self.inflight[1]:
+                    seq, _, timer = self.inflight
+                    timer.cancel()
+                    self.inflight = None
+                    self._on_result(seq, msg)
+                    self._send_next()
                     return
             elif kind == 2 and len(msg) == 4 and msg[2] == "TransactionEvent" \
                     and isinstance(msg[3], dict) and isinstance(msg[3].get("customData"), dict):
                 if self.csms._maybe_validate(2, "TransactionEvent", msg[3], strict=False):
                     self._on_meter_values(msg[3])
-                    await self._connection.send(f'[3,{json.dumps(msg[1])},{{}}]')
+                    write_text(self._connection, f'[3,{json.dumps(msg[1])},{{}}]')
                     return
             self.csms._maybe_validate_incoming(raw_msg, unpack)
             await super().route_message(raw_msg)
+
+        def _on_result(self, seq, resp):
+            if resp[0] == 4:
+                self.csms._call_error(self.idx, seq, resp)
+            elif self.csms._maybe_validate(3, "SetChargingProfile", resp[2], strict=False):
+                self._on_answer(seq, resp[2])
 
         def _on_meter_values(self, payload):
             """A TransactionEvent's meter values: what the station applies, as its answer said."""
@@ -185,30 +230,6 @@ def _make_station_class():
         @on(Action.transaction_event, skip_schema_validation=True)
         def on_transaction_event(self, **kw):
             return call_result.TransactionEvent()        # Started / Ended (reports take the hot path)
-
-        async def sender(self):
-            """Send the newest set-point, await its answer; repeat."""
-            while True:
-                await self.wake.wait()
-                self.wake.clear()
-                item, self.mailbox = self.mailbox, None
-                if item is None:
-                    continue
-                seq, uid, text = item
-                fut = asyncio.get_running_loop().create_future()
-                self.pending[uid] = fut
-                self.csms._sent(self.idx, seq)
-                async with self._call_lock:
-                    await self._connection.send(text)
-                    try:
-                        resp = await asyncio.wait_for(fut, self._response_timeout)
-                    except asyncio.TimeoutError:
-                        self.pending.pop(uid, None)
-                        continue
-                if resp[0] == 4:
-                    self.csms._call_error(self.idx, seq, resp)
-                elif self.csms._maybe_validate(3, "SetChargingProfile", resp[2], strict=False):
-                    self._on_answer(seq, resp[2])
 
         def _on_answer(self, seq, payload):
             """A set-point's answer: its ``customData`` says what the station applies now."""
@@ -427,13 +448,13 @@ class Csms:
         station = _station_class()(idx, sid, connection, self)
         self.stations[idx] = station
         self.counters["connections"] += 1
-        sender = asyncio.ensure_future(station.sender())
         try:
             await station.start()
         except Exception:                 # ConnectionClosed and anything the peer broke
             pass
         finally:
-            sender.cancel()
+            if station.inflight is not None:
+                station.inflight[2].cancel()
             self.stations[idx] = None
             self.counters["disconnects"] += 1
             self._disconnected(idx)
@@ -448,8 +469,9 @@ class Csms:
 
     # ------------------------------------------------------------------ rounds
 
-    def submit(self, seq: int, stamp_ns: int, payloads: list) -> None:
-        """Send frame ``seq``'s payloads (one per station; None = nothing for that station).
+    def submit(self, seq: int, stamp_ns: int, payloads: list, order=None) -> None:
+        """Send frame ``seq``'s payloads (one per station; None = nothing for that station),
+        in ``order`` (station indices; None: channel order).
 
         Thread-safe; the payload dicts are serialized here, so the caller may reuse them.
         """
@@ -464,21 +486,18 @@ class Csms:
             uid = f"{seq}.{i}.{next(self._uids)}"
             texts.append((uid, json.dumps([2, uid, "SetChargingProfile", payload],
                                           separators=(",", ":"))))
-        self.loop.call_soon_threadsafe(self._start_round, int(seq), int(stamp_ns), texts)
+        order = range(self.n) if order is None else [int(i) for i in order]
+        self.loop.call_soon_threadsafe(self._start_round, int(seq), int(stamp_ns), texts, order)
 
-    def _start_round(self, seq, stamp_ns, texts):
+    def _start_round(self, seq, stamp_ns, texts, order):
         rnd = _Round(seq, stamp_ns, self.n)
         self._rounds[seq] = rnd
-        for i, item in enumerate(texts):
-            st = self.stations[i]
+        for i in order:
+            st, item = self.stations[i], texts[i]
             if item is None or st is None or not st.booted:
                 continue
-            if st.mailbox is not None:                 # its older set-point never went out
-                self._drop(i, st.mailbox[0])
-                self.counters["superseded"] += 1
-            st.mailbox = (seq, *item)
-            st.wake.set()
             rnd.waiting.add(i)
+            st.offer(seq, *item)
         if not rnd.waiting:
             self._finish(rnd)
         else:
@@ -619,6 +638,19 @@ def new_event_loop() -> asyncio.AbstractEventLoop:
     return asyncio.new_event_loop()
 
 
+def write_text(connection, text: str) -> bool:
+    """Send ``text`` as one WebSocket text frame on ``connection`` without awaiting: websockets'
+    Sans-I/O protocol frames it, the transport buffers it (at most one call and one answer per
+    station are in flight, so the buffer stays small).  False if the connection is not open."""
+    proto = connection.protocol
+    if proto.state.name != "OPEN":           # websockets.protocol.State (not imported here:
+        return False                          # the bridge with transport none never needs it)
+    proto.send_text(text.encode())
+    for data in proto.data_to_send():
+        connection.transport.write(data)
+    return True
+
+
 def _peer_cn(connection) -> str | None:
     cert = connection.transport.get_extra_info("peercert") if connection.transport else None
     if not cert:
@@ -640,4 +672,4 @@ def _station_class():
     return _STATION
 
 
-__all__ = ["Csms", "LinkConfig", "LinkError", "HOST", "SUBPROTOCOL", "VENDOR_ID"]
+__all__ = ["Csms", "LinkConfig", "LinkError", "HOST", "SUBPROTOCOL", "VENDOR_ID", "write_text"]

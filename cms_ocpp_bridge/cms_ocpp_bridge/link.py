@@ -218,10 +218,24 @@ class LinkSession:
                                 validity_s=validity_s, expiry_ramp_s=expiry_ramp_s,
                                 reject_hold_frames=reject_hold_frames)
         self.builder = OcppRequestBuilder(bridge._limit_w, "template", 0)
+        n = self.link.n_stations
+        self._last_p, self._last_q = np.zeros(n), np.zeros(n)    # last set-point sent, W / var
 
-    def payloads(self, seq: int, stamp_ns: int, u: np.ndarray, connected: np.ndarray) -> list:
-        """Payloads of frame ``seq`` for command ``u`` (2 n_ev,) MW / Mvar, one per station
-        (None: that station gets nothing now).  ``connected``: (n_st,) bool.
+    def payloads(self, seq: int, stamp_ns: int, u: np.ndarray, connected: np.ndarray
+                 ) -> tuple[list, np.ndarray]:
+        """Payloads of frame ``seq`` for command ``u`` (2 n_ev,) MW / Mvar, and their send order.
+
+        Parameters
+        ----------
+        connected : (n_st,) bool
+
+        Returns
+        -------
+        payloads : list of n_st dict or None    one per station (None: nothing for it now)
+        order : (n_st,) int array               station indices, largest set-point change
+                                                (|dP| + |dQ| since its last set-point) first:
+                                                the set-points that move the grid most go
+                                                out, and are answered, first
 
         Raises
         ------
@@ -233,7 +247,11 @@ class LinkSession:
         send, p_w, q_var = self.link.dispatch(seq, stamp_ns, u[0::2], u[1::2])
         out = self.builder.build(self.link.baseline_w + p_w, q_var)
         self.bridge.counters.requests += int(send.sum())
-        return [payload if s else None for payload, s in zip(out, send.tolist())]
+        change = np.where(send, np.abs(p_w - self._last_p) + np.abs(q_var - self._last_q), -1.0)
+        self._last_p = np.where(send, p_w, self._last_p)
+        self._last_q = np.where(send, q_var, self._last_q)
+        return ([payload if s else None for payload, s in zip(out, send.tolist())],
+                np.argsort(-change, kind="stable"))
 
     def result(self, rnd: LinkRound) -> CmsResult:
         """What the EVs apply after the round (``validity_s`` set per channel)."""

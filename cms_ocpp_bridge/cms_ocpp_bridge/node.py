@@ -157,7 +157,7 @@ class CmsBridgeNode(Node):
                     return
                 if self.session is not None:
                     if self.keeper.take_command(cmd.seq):
-                        self.csms.submit(cmd.seq, cmd.stamp_ns, self.session.payloads(
+                        self.csms.submit(cmd.seq, cmd.stamp_ns, *self.session.payloads(
                             cmd.seq, cmd.stamp_ns, cmd.values, self.csms.connected_mask()))
                     return                          # answered by round_callback
                 res = self.keeper.on_command(cmd.seq, cmd.stamp_ns, cmd.values)

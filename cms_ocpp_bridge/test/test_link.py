@@ -111,9 +111,10 @@ def test_link_session_builds_one_payload_per_available_station():
     cfg = CmsConfig(capacity_p_mw=np.array([20.0, 20.0]), capacity_q_mvar=np.array([20.0, 20.0]),
                     clusters_per_bus=np.array([2, 2]), baseline_p_mw=np.array([4.0, 0.0]))
     session = LinkSession(CmsBridge(cfg))
-    payloads = session.payloads(0, 0, np.array([6.0, 1.0, -2.0, 0.0]),
-                                np.array([True, True, True, False]))
+    payloads, order = session.payloads(0, 0, np.array([6.0, 1.0, -2.0, 0.0]),
+                                       np.array([True, True, True, False]))
     assert payloads[3] is None
+    assert order.tolist() == [0, 1, 2, 3]         # changes 3.5, 3.5, 2 MW; station 3 gets nothing
     period = lambda pl: pl["chargingProfile"]["chargingSchedule"][0]["chargingSchedulePeriod"][0]  # noqa: E731
     # baseline 2 MW per station + 3 MW share; bus 2: station 2 takes all of -2 MW
     assert period(payloads[0])["setpoint"] == pytest.approx(5e6)
@@ -123,6 +124,18 @@ def test_link_session_builds_one_payload_per_available_station():
                    status=[REPORTED, REPORTED, REPORTED, MISSING])
     res = session.result(rnd)
     np.testing.assert_allclose(res.applied[0::2], [6.5, -2.0])      # deviations from the baseline
+
+
+def test_link_session_sends_the_largest_set_point_change_first():
+    cfg = CmsConfig(capacity_p_mw=np.full(3, 20.0), capacity_q_mvar=np.full(3, 20.0),
+                    clusters_per_bus=np.ones(3, dtype=int))
+    session = LinkSession(CmsBridge(cfg))
+    up = np.ones(3, dtype=bool)
+    _, order = session.payloads(0, 0, np.array([1.0, 0.0, 5.0, 0.0, 3.0, 0.0]), up)
+    assert order.tolist() == [1, 2, 0]
+    # the change counts, not the size: bus 1 stays at 5 MW, bus 0 moves by 4, bus 2 by 1 MW
+    _, order = session.payloads(1, 10 * MS, np.array([5.0, 0.0, 5.0, 0.0, 2.0, 1.0]), up)
+    assert order.tolist() == [0, 2, 1]
 
 
 def test_link_session_refuses_modelled_delay_or_uncertainty():

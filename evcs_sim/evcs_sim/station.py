@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from cms_ocpp_bridge.core import ClusterQuantizer, IdentityQuantizer
+from cms_ocpp_bridge.csms import write_text
 from cms_ocpp_bridge.pki import PkiError, check_password, client_ssl_context
 from evshield_base.faults import expiry_factor
 
@@ -566,39 +567,45 @@ class StationChargePoint(ChargePoint):
             await validate_payload(response, self._ocpp_version)
         return response.payload
 
-    async def _handle_call(self, msg):
-        """Route an incoming call; SetChargingProfile skips ocpp's generic path unless validated.
+    async def route_message(self, raw_msg):
+        """Route an incoming message; a SetChargingProfile skips ocpp's generic path unless validated.
 
         ocpp's path converts every payload key camelCase -> snake_case with regular
         expressions, inspects the handler signatures and serializes a dataclass answer
         (about 3/4 of a station's CPU time per set-point); the fast path reads the
-        camelCase payload and sends a prebuilt answer.  Both paths share
+        camelCase payload and writes the answer on the socket at once.  Both paths share
         :meth:`_answer` and :meth:`_report`.
         """
-        action = msg.action
-        validate = self.station.policy.want(action)
-        if action == "SetChargingProfile" and not validate:
-            payload = msg.payload
-            frame_seq = p = q = None
-            try:
-                cd = payload.get("customData")
-                frame_seq = cd.get("frameSeq") if cd is not None else None
-                period = payload["chargingProfile"]["chargingSchedule"][0]["chargingSchedulePeriod"][0]
-                p = float(period["setpoint"])
-                q = float(period.get("setpointReactive", 0.0))
-            except (KeyError, IndexError, TypeError, ValueError, AttributeError):
-                p = None
-            reason = self._answer(p, q, frame_seq)
-            answer = {"status": "Accepted"} if reason is None else {
-                "status": "Rejected", "statusInfo": {"reasonCode": reason}}
-            answer["customData"] = self._applied_data(frame_seq, reason is None)
-            await self._connection.send(msg.create_call_result(answer).to_json())
+        try:
+            kind, uid, action, payload = json.loads(raw_msg)
+        except (ValueError, TypeError):
+            kind = None                             # not a call: ocpp's path
+        if kind == 2 and isinstance(action, str):
+            validate = self.station.policy.want(action)
+            if action == "SetChargingProfile" and not validate and isinstance(payload, dict):
+                self._setpoint_fast(uid, payload)
+                return
+            route = self.route_map.get(action)
+            if route is not None:
+                route["_skip_schema_validation"] = not validate
+        await super().route_message(raw_msg)
+
+    def _setpoint_fast(self, uid, payload: dict) -> None:
+        frame_seq = p = q = None
+        try:
+            cd = payload.get("customData")
+            frame_seq = cd.get("frameSeq") if cd is not None else None
+            period = payload["chargingProfile"]["chargingSchedule"][0]["chargingSchedulePeriod"][0]
+            p = float(period["setpoint"])
+            q = float(period.get("setpointReactive", 0.0))
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError):
+            p = None
+        reason = self._answer(p, q, frame_seq)
+        answer = {"status": "Accepted"} if reason is None else {
+            "status": "Rejected", "statusInfo": {"reasonCode": reason}}
+        answer["customData"] = self._applied_data(frame_seq, reason is None)
+        if write_text(self._connection, json.dumps([3, uid, answer], separators=(",", ":"))):
             self._report(frame_seq, reason is None)
-            return None
-        route = self.route_map.get(action)
-        if route is not None:
-            route["_skip_schema_validation"] = not validate
-        return await super()._handle_call(msg)
 
     # -- SetChargingProfile
 

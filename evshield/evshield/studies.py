@@ -302,9 +302,9 @@ def delay_case_list() -> list[Case]:
 
 
 #: The real-link rows of the delay study: WebSocket + TLS with Basic auth, one station per bus,
-#: the stations in two processes (one per core).
+#: the stations in one process (the CSMS has the other core: shorter round trips than with two).
 OCPP_LINK = {"transport": "websocket", "security_profile": 2, "stations_per_bus": 1,
-             "processes": 2}
+             "processes": 1}
 OCPP_LINK_LABEL = "WebSocket + TLS, security profile 2, 19 stations, measured delay"
 #: Frame period of the link's fastest sustained cadence, s, and the gain designed for it.
 SLOW_FRAME_S = 0.02
