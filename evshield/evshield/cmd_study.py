@@ -37,8 +37,9 @@ def add_parser(sub) -> None:
     p.add_argument("--reuse", action="store_true",
                    help="faults: judge rows whose finished run is already in --work again "
                         "instead of running them")
-    p.add_argument("--domain-id", type=int, default=44,
-                   help="faults: ROS_DOMAIN_ID of the runs (default %(default)s)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="faults: ROS_DOMAIN_ID of the runs (default 44; cases, delays and "
+                        "all take --domain-base)")
     p.add_argument("--jobs", default=None, metavar="N",
                    help="cases, delays, all: run N rows at a time, each in its own ROS domain "
                         "(--domain-base + 0..N-1) and run folder, with one progress line over "
@@ -63,6 +64,9 @@ def main(args) -> int:
     if args.which == "faults" and (jobs is not None or args.dask or args.domain_base is not None):
         raise FanoutError("--jobs, --dask and --domain-base are for cases, delays and all; the "
                           "fault matrix runs its rows one at a time (--domain-id)")
+    if args.which != "faults" and args.domain_id is not None:
+        raise ValueError(f"--domain-id is for 'study faults'; 'study {args.which}' takes "
+                         f"--domain-base (the first ROS domain of its rows)")
     fanout = Fanout(jobs, args.dask, args.domain_base)
     fanout.check()
     if args.case is not None and args.which != "cases":
@@ -76,6 +80,8 @@ def main(args) -> int:
     if args.which == "faults":
         from .study_faults import run_study
 
+        if args.domain_id is None:
+            args.domain_id = 44
         if not 0 <= args.domain_id <= 101:
             raise ValueError(f"--domain-id must be in 0..101, got {args.domain_id}")
         work = Path(args.work or f"runs/faults-{today}{'-quick' if args.quick else ''}").resolve()

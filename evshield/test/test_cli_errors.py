@@ -148,7 +148,9 @@ def test_synthesize_bad_options_fail_before_andes(tmp_path, args, message):
     (("cases", "--case", "ercot"),
      "--case: unknown grid 'ercot'; grids are new_england, static_exciters, npcc, wecc"),
     (("delays", "--case", "new_england"), "--case is for 'study cases'"),
-], ids=["unknown-grid", "not-cases"])
+    (("delays", "--domain-id", "46"), "--domain-id is for 'study faults'; 'study delays' takes "
+     "--domain-base"),
+], ids=["unknown-grid", "not-cases", "domain-id-not-faults"])
 def test_study_bad_case(tmp_path, args, message):
     p = evshield("study", *args, "--out", str(tmp_path / "r"), cwd=tmp_path)
     assert p.returncode == 2 and message in p.stderr, p.stderr

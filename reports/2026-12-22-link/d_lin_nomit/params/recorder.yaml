@@ -1,0 +1,3 @@
+/**:
+  ros__parameters:
+    output: /work/main/reports/2026-12-22-link/d_lin_nomit/bag
