@@ -1,9 +1,9 @@
 # scenarios/attack3.yaml over a real OCPP 2.1 link: the CMS bridge runs a CSMS on 127.0.0.1
 # (WebSocket + TLS, security profile 2: HTTP Basic auth, one password per station) and
 # 19 charging stations (one per EV bus, evcs_sim) connect to it as OCPP clients. Each frame's
-# set-points go out as SetChargingProfile requests; what the stations report back in their
-# TransactionEvent meter values is what the plant gets, with the measured request-to-report
-# time as the delay. The run makes its own CA and certificates in <run>/pki (keys 0600).
+# set-points go out as SetChargingProfile requests; the power the stations report applying
+# (in their answers, repeated in TransactionEvent meter values) is what the plant gets, with
+# the measured request-to-answer time as the delay. The run makes its own CA and certificates in <run>/pki (keys 0600).
 #
 #     .venv/bin/evshield run scenarios/ocpp_attack3.yaml
 #
@@ -40,8 +40,9 @@ ocpp:
   transport: websocket
   security_profile: 2       # 1 plain ws (loopback only), 2 TLS + Basic auth, 3 mutual TLS
   stations_per_bus: 1
-  processes: 1              # station processes: one (the CSMS has the other core; measured
-                            # 1.6 ms mean round trip against 1.9-2.3 ms with two)
+  processes: 1              # station processes: one (the CSMS has the other core); station
+                            # round trip p50 1.5-1.7 ms against 1.8-2.0 ms with two
+                            # (bench/bench_ocpp_link.py)
   answer_timeout_s: 0.25    # a round waits this long for its stations' reports (wall s)
 
 nodes:
