@@ -104,16 +104,22 @@ def test_killed_defender_lets_the_ev_set_points_expire(tmp_path, domain_id, real
     run = json.loads((run_dir / "run.json").read_text())
     t_kill = run["faults"][0]["injected_sim_s"]
     bag = Bag(run_dir / "bag")
-    commanded = {c.seq for c in bag.commands()}
+    cmds = bag.commands()
+    commanded = {c.seq for c in cmds}
     applied = bag.applied()
     assert applied[-1].seq == 1500, "the run did not go on to its end"
+    # when the defender really died: its last command (the lock-step plant runs on for some
+    # frames while the launcher, which saw t_kill on the plant's run status, acts; that status
+    # followed the applied set-point of the frame before it, so its command existed)
+    t_dead = max(c.stamp_ns for c in cmds) / 1e9
+    assert t_kill - 0.011 <= t_dead < 8.5, (t_kill, t_dead)
     alone = [a for a in applied if a.seq not in commanded]       # the CMS answering by itself
-    assert alone and alone[0].frame_stamp_ns / 1e9 - t_kill < 0.1
+    assert alone and alone[0].frame_stamp_ns / 1e9 - t_dead < 0.1
     mags = np.array([np.abs(a.values).max() for a in alone])
     assert mags[0] > 10 and np.all(np.diff(mags) <= 1e-9)
     zero_at = next(a.frame_stamp_ns / 1e9 for a, m in zip(alone, mags) if m < 1e-9)
     # validity 0.5 s after the last refresh, then a 0.5 s ramp (plus the frames until detection)
-    assert zero_at - t_kill <= 1.0 + 0.05, zero_at - t_kill
+    assert zero_at - t_dead <= 1.0 + 0.05, zero_at - t_dead
     cms = run["node_counters"]["cms_ocpp_bridge"]
     assert int(cms["stale_answers"]) >= len(alone) - 5 and int(cms["expired_answers"]) > 0
 
