@@ -10,22 +10,20 @@ bit).
 The key is the SHA-256 of the design function's name, the model's
 :meth:`offline_synthesis.linear.LinearModel.digest`, the parameters and the source files of
 the modules the design uses: changing any of them gives another key.  ``<cache>`` is
-``$EVSHIELD_CACHE_DIR``, else ``$XDG_CACHE_HOME/evshield``, else ``~/.cache/evshield``.  A
-cache that cannot be read or written is skipped (the design is computed as without it); a
-file is written whole (temporary file, then rename), so a crash leaves no half file.
+:func:`offline_synthesis.cache.cache_root`.  A cache that cannot be read or written is skipped
+(the design is computed as without it); a file is written whole, so a crash leaves no half
+file.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
-CACHE_ENV = "EVSHIELD_CACHE_DIR"
+from offline_synthesis.cache import cache_root, write_atomic
 #: The modules whose source a design depends on (their files are part of the key).
 DESIGN_MODULES = ("attacker_node.dynamic", "offline_synthesis.eigshift", "offline_synthesis.modes",
                   "offline_synthesis.observer", "offline_synthesis.linear")
@@ -33,9 +31,7 @@ DESIGN_MODULES = ("attacker_node.dynamic", "offline_synthesis.eigshift", "offlin
 
 def cache_dir() -> Path:
     """The folder holding the cached designs."""
-    base = os.environ.get(CACHE_ENV) or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "evshield")
-    return Path(base) / "attack-designs"
+    return cache_root() / "attack-designs"
 
 
 def design_key(design: Callable, model, params: dict[str, Any]) -> str:
@@ -58,16 +54,5 @@ def cached_design(design: Callable, model, **params):
     except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError):
         pass
     out = design(model, **params)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                pickle.dump(out, fh, protocol=pickle.HIGHEST_PROTOCOL)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
-    except OSError:
-        pass
+    write_atomic(path, pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL))
     return out

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from attacker_node import design_cache as dc
+from offline_synthesis.cache import CACHE_ENV
 
 
 class _Model:
@@ -19,7 +20,7 @@ class _Model:
 
 @pytest.fixture
 def counting(tmp_path, monkeypatch):
-    monkeypatch.setenv(dc.CACHE_ENV, str(tmp_path))
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     calls = []
 
     def design(model, gain=1.0):
@@ -49,7 +50,7 @@ def test_a_damaged_or_unwritable_cache_falls_back_to_computing(counting, tmp_pat
     assert dc.cached_design(design, _Model("m1"))["model"] == "m1" and len(calls) == 2  # rewritten
     blocker = tmp_path / "file"
     blocker.write_text("")
-    monkeypatch.setenv(dc.CACHE_ENV, str(blocker))          # a file where the folder should be
+    monkeypatch.setenv(CACHE_ENV, str(blocker))          # a file where the folder should be
     assert dc.cached_design(design, _Model("m3"))["model"] == "m3" and len(calls) == 3
 
 
@@ -62,7 +63,7 @@ def test_the_frequency_feedback_design_comes_back_bit_for_bit(tmp_path, monkeypa
 
     linear_model = LinearModel.load(resources.files("offline_synthesis") / "case" / "ieee39_linear.npz")
 
-    monkeypatch.setenv(dc.CACHE_ENV, str(tmp_path))
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     buses = [3, 4, 24, 29]
     fresh = design_frequency_feedback_attack(attacker_model(linear_model, buses), lambda_att=0.3,
                                              sensors=None, modes="inter-area", frame_period_s=0.01)

@@ -33,16 +33,31 @@ class LaunchError(RuntimeError):
     """A node could not be started, or died while the run was under way."""
 
 
+#: Fast DDS profile of a run's processes: participants announce themselves every 0.3 s (the
+#: default is seconds), so nodes that missed each other's first announcements while starting
+#: on a loaded machine meet within 0.3 s.  Discovery timing only; the file says why.
+FASTDDS_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
+
+
+def dds_env(domain_id: int, env) -> None:
+    """Set, in the mapping ``env`` (a dict or ``os.environ``), localhost-only discovery in
+    ``domain_id`` and the run's Fast DDS profile (:data:`FASTDDS_PROFILE`, unless
+    ``FASTRTPS_DEFAULT_PROFILES_FILE`` names one already)."""
+    env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range in Jazzy
+    if not env.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
+
+
 def ros_env(domain_id: int, base: dict | None = None, extra: dict | None = None) -> dict:
-    """Environment of a node process: localhost-only discovery in ``domain_id``.
+    """Environment of a node process: localhost-only discovery in ``domain_id`` (:func:`dds_env`).
 
     ``AMENT_PREFIX_PATH`` defaults to the interpreter's prefix (the venv holds
     the ament index of the rclpy wheels).
     """
     env = dict(os.environ if base is None else base)
-    env["ROS_DOMAIN_ID"] = str(int(domain_id))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range in Jazzy
+    dds_env(domain_id, env)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")

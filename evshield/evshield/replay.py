@@ -29,6 +29,8 @@ import numpy as np
 import yaml
 
 from evshield_base import contract
+
+from .launcher import dds_env
 from .recorder_core import bag_custom_data, iter_raw
 
 #: topics not replayed by default (each run's own housekeeping)
@@ -104,8 +106,7 @@ class Republisher:
     def __init__(self, domain_id: int, entries: list[Entry], qos: dict | None = None):
         import os
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ["ROS_DOMAIN_ID"] = str(int(domain_id))
+        dds_env(domain_id, os.environ)
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import QoSProfile

@@ -22,6 +22,8 @@ from typing import Callable
 
 from evshield_base import contract
 
+from .launcher import dds_env
+
 
 class GraphTimeout(RuntimeError):
     """The graph did not reach the expected endpoint counts in time."""
@@ -41,9 +43,7 @@ class RunGraph:
 
     def __init__(self, domain_id: int, node_name: str = "evshield_launcher",
                  follow_clock: bool = False):
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ["ROS_DOMAIN_ID"] = str(int(domain_id))
-        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        dds_env(domain_id, os.environ)
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor

@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from evshield.launcher import (FIFO_PRIORITY, NodeSpec, ProcessGroup, ShmJanitor,
-                               describe_returncode, ros_env)
+from evshield.launcher import (FASTDDS_PROFILE, FIFO_PRIORITY, NodeSpec, ProcessGroup,
+                               ShmJanitor, describe_returncode, ros_env)
 
 GRACEFUL = ("import signal, sys, time\n"
             "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
@@ -32,6 +32,9 @@ def test_ros_env_sets_domain_and_localhost():
     env = ros_env(66, {"ROS_LOCALHOST_ONLY": "1", "PATH": "/bin"})
     assert env["ROS_DOMAIN_ID"] == "66" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert "ROS_LOCALHOST_ONLY" not in env and env["PATH"] == "/bin"
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE)
+    mine = ros_env(66, {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/my_profile.xml"})
+    assert mine["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/etc/my_profile.xml"   # a user's own is kept
 
 
 def test_shutdown_escalates_and_reports(tmp_path):

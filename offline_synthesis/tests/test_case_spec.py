@@ -150,3 +150,36 @@ def test_no_new_england_bus_list_outside_the_case_file():
                 if OLD_LISTS.search(line) and not line.lstrip().startswith("#"):
                     hits.append(f"{f.relative_to(REPO)}:{n}: {line.strip()}")
     assert not hits, "bus lists outside the case file:\n" + "\n".join(hits)
+
+
+def test_an_xlsx_case_is_read_from_its_json_twin_with_the_same_data(tmp_path, monkeypatch):
+    import json
+    import math
+
+    from offline_synthesis.cache import CACHE_ENV
+    from offline_synthesis.case_spec import json_twin
+
+    def params(ss):
+        return {name: {p: [None if isinstance(v, float) and math.isnan(v) else v
+                           for v in getattr(m, p).v] for p in m.params}
+                for name, m in ss.models.items() if m.n}
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    twin = json_twin(NEW_ENGLAND.andes_case)
+    assert twin.parent == tmp_path / "andes-cases" and not twin.exists()
+    first = NEW_ENGLAND.load_andes()                  # reads the xlsx, writes the twin
+    assert twin.is_file()
+    assert params(NEW_ENGLAND.load_andes()) == params(first)     # read back: the same data
+    # the twin is what is read: a parameter changed in it shows in the loaded system
+    data = json.loads(twin.read_text())
+    data["GENROU"][0]["M"] = 12345.0
+    twin.write_text(json.dumps(data))
+    assert NEW_ENGLAND.load_andes().GENROU.M.v[0] == 12345.0
+    # a twin that is not ANDES JSON: the xlsx is read and the twin written again
+    twin.write_text("not json")
+    assert params(NEW_ENGLAND.load_andes()) == params(first)
+    assert json.loads(twin.read_text())["GENROU"][0]["M"] == first.GENROU.M.v[0]
+    # another xlsx (the same case, one byte of its file changed) has another twin
+    other = tmp_path / NEW_ENGLAND.andes_case.name
+    other.write_bytes(NEW_ENGLAND.andes_case.read_bytes() + b"\0")
+    assert json_twin(other) != twin and json_twin(other).parent == twin.parent
