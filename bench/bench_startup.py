@@ -1,5 +1,6 @@
-"""Start-up of a run: Fast DDS's stock discovery timing against the run's profile, and the ANDES
-case read from its xlsx against its JSON twin, in one invocation.
+"""Start-up of a run: Fast DDS's stock discovery timing against the run's profile, the ANDES
+case read from its xlsx against its JSON twin, and nodes started from scratch against forked
+from the launcher's fork server, in one invocation.
 
 Every study row and every integration test starts a graph, so its start-up is paid ~130 times by
 ``evshield study all``.  This runs the default attack-1 scenario for ``--duration`` simulated
@@ -9,12 +10,18 @@ alternating them so that the VM's speed swings hit all four alike:
 * DDS ``stock``: ``FASTRTPS_DEFAULT_PROFILES_FILE`` names a profile that changes nothing (Fast
   DDS's defaults); ``evshield``: the launcher's own (:data:`evshield.launcher.FASTDDS_PROFILE`);
 * case ``xlsx``: an empty ``EVSHIELD_CACHE_DIR`` for each run (no JSON twin, so ANDES reads the
-  xlsx); ``twin``: a cache holding the twin (written by a first, unmeasured run).
+  xlsx); ``twin``: a cache holding the twin (written by a first, unmeasured run);
+* start ``exec``: ``ros.node_start: exec``, every node a new interpreter; ``fork``: forks of the
+  fork server (:mod:`evshield.forkserver`), which each ``evshield run`` starts anew.
+
+``--dds``, ``--case`` and ``--start`` take a comma-separated subset of each axis (default: all
+of them, eight set-ups).
 
 It prints, per set-up, the median over the repeats of ``ready_s`` (spawn of the nodes to the
 graph connected, from ``run.json``) and of the wall time of the whole ``evshield run`` command.
 
     python bench/bench_startup.py [--repeats 3] [--duration 1] [--domain-id 61]
+                                  [--dds stock,evshield] [--case xlsx,twin] [--start exec,fork]
 """
 
 from __future__ import annotations
@@ -56,45 +63,59 @@ def one_run(scenario: Path, out: Path, extra: dict) -> tuple[float, float]:
 def main() -> None:
     ap = run_arguments(__doc__, "andes", 1.0, 61)
     ap.add_argument("--repeats", type=int, default=3)
+    axes = {"dds": ("stock", "evshield"), "case": ("xlsx", "twin"), "start": ("exec", "fork")}
+    for axis, values in axes.items():
+        ap.add_argument(f"--{axis}", default=",".join(values),
+                        help=f"comma-separated subset of {', '.join(values)}")
     a = ap.parse_args()
     if a.repeats < 1:
         sys.exit("bench: --repeats must be >= 1")
+    chosen = {axis: [v for v in getattr(a, axis).split(",") if v] for axis in axes}
+    for axis, values in chosen.items():
+        bad = sorted(set(values) - set(axes[axis])) or ([] if values else ["(none)"])
+        if bad:
+            sys.exit(f"bench: --{axis} {','.join(bad)}: choose from {', '.join(axes[axis])}")
     from evshield.launcher import FASTDDS_PROFILE
 
     work = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-startup-"))
     work.mkdir(parents=True, exist_ok=True)
-    scenario = work / "scenario.yaml"
     sc = attack1_scenario(a, "startup", "lockstep", a.priority)
     sc["attack"]["start_s"] = a.duration / 2          # the run is about its start, not the attack
-    scenario.write_text(yaml.safe_dump(sc))
+    scenarios = {}
+    for start in axes["start"]:
+        scenarios[start] = work / f"scenario-{start}.yaml"
+        sc["ros"]["node_start"] = start
+        scenarios[start].write_text(yaml.safe_dump(sc))
     stock = work / "stock_profile.xml"
     stock.write_text(STOCK_PROFILE)
     twin_cache = work / "cache-twin"
     profiles = {"stock": str(stock), "evshield": str(FASTDDS_PROFILE)}
-    setups = [(dds, case) for dds in profiles for case in ("xlsx", "twin")]
+    setups = [(dds, case, start) for dds in chosen["dds"] for case in chosen["case"]
+              for start in chosen["start"]]
     print(f"machine speed {machine_speed_ms():.0f} ms; {a.plant} plant, {a.duration:g} s runs, "
           f"{a.repeats} of each set-up, alternating", file=sys.stderr)
-    one_run(scenario, work / "warm-up", {"EVSHIELD_CACHE_DIR": str(twin_cache)})
+    one_run(scenarios["exec"], work / "warm-up", {"EVSHIELD_CACHE_DIR": str(twin_cache)})
     ready: dict = {s: [] for s in setups}
     wall: dict = {s: [] for s in setups}
     for k in range(a.repeats):
-        for dds, case in setups:
+        for dds, case, start in setups:
             cache = twin_cache if case == "twin" else work / "cache-empty"
             if case == "xlsx":
                 shutil.rmtree(cache, ignore_errors=True)
-            out = work / f"{dds}-{case}-{k}"
+            out = work / f"{dds}-{case}-{start}-{k}"
             shutil.rmtree(out, ignore_errors=True)
-            r, w = one_run(scenario, out, {"FASTRTPS_DEFAULT_PROFILES_FILE": profiles[dds],
-                                           "EVSHIELD_CACHE_DIR": str(cache)})
-            ready[(dds, case)].append(r)
-            wall[(dds, case)].append(w)
-            print(f"  {dds:8s} {case:4s} #{k + 1}: ready {r:.2f} s, command {w:.2f} s",
+            r, w = one_run(scenarios[start], out, {"FASTRTPS_DEFAULT_PROFILES_FILE": profiles[dds],
+                                                   "EVSHIELD_CACHE_DIR": str(cache)})
+            ready[(dds, case, start)].append(r)
+            wall[(dds, case, start)].append(w)
+            print(f"  {dds:8s} {case:4s} {start:4s} #{k + 1}: ready {r:.2f} s, command {w:.2f} s",
                   file=sys.stderr)
-    print(f"\n| DDS profile | ANDES case | ready_s median (min-max) | `evshield run` wall median |")
-    print("|---|---|---:|---:|")
+    print("\n| DDS profile | ANDES case | node start | ready_s median (min-max) | "
+          "`evshield run` wall median |")
+    print("|---|---|---|---:|---:|")
     for s in setups:
-        print(f"| {s[0]} | {s[1]} | {statistics.median(ready[s]):.2f} ({min(ready[s]):.2f}-"
-              f"{max(ready[s]):.2f}) | {statistics.median(wall[s]):.2f} s |")
+        print(f"| {s[0]} | {s[1]} | {s[2]} | {statistics.median(ready[s]):.2f} "
+              f"({min(ready[s]):.2f}-{max(ready[s]):.2f}) | {statistics.median(wall[s]):.2f} s |")
     if not a.out:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -29,7 +29,8 @@ THIRD_PARTY = {
     "mcap_ros2": "python3-mcap-ros2-support-pip", "foxglove": "python3-foxglove-sdk-pip",
     "websockets": "python3-websockets-pip", "hypothesis": "python3-hypothesis",
     "openpyxl": "python3-openpyxl", "zstandard": "python3-zstandard", "PIL": "python3-pil",
-    "psutil": "python3-psutil", "kvxopt": "python3-kvxopt-pip",
+    "psutil": "python3-psutil", "setproctitle": "python3-setproctitle",
+    "kvxopt": "python3-kvxopt-pip",
     "cryptography": "python3-cryptography", "uvloop": "python3-uvloop",
     "distributed": "python3-distributed-pip",
 }

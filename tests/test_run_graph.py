@@ -83,13 +83,17 @@ def test_run_folder_holds_bag_metrics_plot_and_logs(static_run):
 
 
 def test_lockstep_runs_are_deterministic(tmp_path, domain_id, real_gains):
-    """Same scenario twice (with seeded Gaussian delays and EV uncertainty): identical PMU data."""
+    """Same scenario twice (with seeded Gaussian delays and EV uncertainty), the nodes forked
+    from the fork server once and started from scratch once: identical PMU data."""
     over = dict(delay_over("gaussian", 4.0), uncertainty__ev_response=0.05, duration_s=8.0)
-    sc = scenario(domain_id, real_gains, **over)
-    p1, r1 = run_evshield(sc, tmp_path / "a", "--quiet")
+    p1, r1 = run_evshield(scenario(domain_id, real_gains, **over), tmp_path / "a", "--quiet")
     assert p1.returncode == 0, explain(p1, r1)
-    p2, r2 = run_evshield(sc, tmp_path / "b", "--quiet")
+    p2, r2 = run_evshield(scenario(domain_id, real_gains, ros__node_start="exec", **over),
+                          tmp_path / "b", "--quiet")
     assert p2.returncode == 0, explain(p2, r2)
+    for run_dir, how in ((r1, "fork"), (r2, "exec")):
+        started = json.loads((run_dir / "run.json").read_text())["node_start"]
+        assert set(started.values()) == {how}, started
     a, b = Bag(r1 / "bag"), Bag(r2 / "bag")
     assert len(a.raw[contract.PMU.name]) == len(b.raw[contract.PMU.name]) == 801
     sa, _, fa = a.pmu()

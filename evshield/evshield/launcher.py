@@ -28,6 +28,8 @@ from collections import deque
 from pathlib import Path
 from typing import Iterable
 
+from . import forkserver
+
 
 class LaunchError(RuntimeError):
     """A node could not be started, or died while the run was under way."""
@@ -95,12 +97,21 @@ class NodeSpec:
     argv : list of str  full command line
     ros_node : str      the ROS node name it creates (for graph checks)
     priority : str      CPU scheduling of the process, one of :data:`PRIORITIES`
+    start : str         how it starts, one of :data:`STARTS`
     """
 
     name: str
     argv: list[str]
     ros_node: str = ""
     priority: str = "normal"
+    start: str = "exec"
+
+
+STARTS = ("fork", "exec")
+"""How a node process starts.  ``fork``: a fork of the launcher's fork server, which has
+imported what every node imports (:mod:`evshield.forkserver`; only for
+``python -m evshield.noderun ...`` command lines, and where the server cannot fork, from
+scratch); ``exec``: a new interpreter from scratch."""
 
 
 PRIORITIES = ("fifo", "normal")
@@ -151,6 +162,7 @@ class NodeProcess:
         self.env = env
         self.proc: subprocess.Popen | None = None
         self.expected_exit = False
+        self.started_by = ""      # "fork" or "exec": how the live process was started
 
     def start(self, append: bool = False) -> None:
         """Start the process (``append``: a restart, its output goes on in the same log, and
@@ -158,6 +170,13 @@ class NodeProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_path, "ab" if append else "wb")
         priority = self.spec.priority if append else "normal"
+        if self.spec.start == "fork":
+            why = self._fork(priority)
+            if not why:
+                log.close()
+                return
+            log.write(f"[launcher] {self.name} starts from scratch: {why}\n".encode())
+            log.flush()
         try:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -168,6 +187,22 @@ class NodeProcess:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
         finally:
             log.close()
+        self.started_by = "exec"
+
+    def _fork(self, priority: str) -> str:
+        """Fork the node from the fork server; why not ("" when it was forked)."""
+        tail = forkserver.noderun_module(self.spec.argv)
+        if tail is None:
+            return "not a 'python -m evshield.noderun' command line"
+        server = forkserver.server_for(self.spec.argv[0], self.env)
+        if server is None:
+            return "no fork on this platform"
+        try:
+            self.proc = server.spawn(tail, self.env, str(self.log_path), priority)
+        except forkserver.ForkServerError as exc:
+            return str(exc)
+        self.started_by = "fork"
+        return ""
 
     @property
     def pid(self) -> int | None:

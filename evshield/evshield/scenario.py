@@ -86,7 +86,7 @@ from typing import Any, Callable
 
 import yaml
 
-from .launcher import PRIORITIES
+from .launcher import PRIORITIES, STARTS
 
 
 class ScenarioError(ValueError):
@@ -244,6 +244,10 @@ FIELDS: tuple[Field, ...] = (
           "CPU scheduling of the control chain's processes (the five nodes, the charging "
           "stations): fifo = SCHED_FIFO 10 where permitted (root or CAP_SYS_NICE; run.json "
           "records what each got), normal = unchanged; the recorder always runs normal"),
+    Field("ros.node_start", "fork", _choice(*STARTS),
+          "how the run's processes start: fork = forks of one interpreter that has imported "
+          "numpy, rclpy and the contract once (evshield.forkserver; started from scratch where "
+          "it cannot fork; run.json records how each started), exec = each a new interpreter"),
     Field("ros.startup_timeout_s", 60.0, _num(0.0, 600.0, open_lo=True),
           "longest wait for the graph to connect, wall s"),
     Field("ros.failure_grace_s", 2.0, _num(0.0, 60.0),

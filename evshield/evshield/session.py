@@ -367,6 +367,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     if live_port is not None:               # the Foxglove view (evshield.live), logs/live.log
         from .live import live_node_spec
         specs.append(live_node_spec(live_port, python=python))
+    for spec in specs:
+        spec.start = sc["ros.node_start"]
     janitor = ShmJanitor(domain_id=sc["ros.domain_id"])
     janitor.snapshot()
     group = ProcessGroup(specs, run_dir / "logs", env)
@@ -492,7 +494,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
         "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
-        "cpu_priority": priority,
+        "cpu_priority": priority, "node_start": {n.name: n.started_by for n in group},
         "argv": {n.name: n.spec.argv for n in group},
         "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
         "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),
