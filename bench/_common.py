@@ -109,3 +109,38 @@ def machine_speed_ms() -> float:
         best = min(best, time.perf_counter() - t0)
     return best * 1e3
 
+
+
+_WAKEUP_PROBE = r"""
+import json, os, sys, time
+period_s, n = float(sys.argv[1]), int(sys.argv[2])
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[3])))
+    got = "SCHED_FIFO " + sys.argv[3]
+except (OSError, AttributeError):
+    got = "normal"
+late, t = [], time.monotonic() + period_s
+for _ in range(n):
+    wait = t - time.monotonic()
+    if wait > 0:
+        time.sleep(wait)
+    late.append((time.monotonic() - t) * 1e3)
+    t += period_s
+print(json.dumps({"got": got, "late_ms": late}))
+"""
+
+
+def wakeup_latency_ms(n: int = 2000, period_s: float = 0.01, priority: int = 10):
+    """How late a bare thread wakes up on this machine: a process at ``SCHED_FIFO priority``
+    (as the chain's nodes run; normal where not permitted) sleeps to ``n`` deadlines
+    ``period_s`` apart and records its lateness.  The floor under any latency a graph of
+    processes can show here: one wake-up, no message, no work.
+
+    Returns (lateness ms, shape (n,); the scheduling it got).
+    """
+    import numpy as np
+
+    out = subprocess.run([sys.executable, "-c", _WAKEUP_PROBE, str(period_s), str(n),
+                          str(priority)], capture_output=True, text=True, check=True).stdout
+    probe = json.loads(out)
+    return np.array(probe["late_ms"]), probe["got"]

@@ -9,7 +9,10 @@ is measured in the same invocation), with the nodes' trace points on
 moment frame k is ready to be sent (``grid_pmu_out``) to the arrival of the applied
 set-points answering it (``grid_applied_in``): one process, one clock, the whole chain
 grid_sim -> PMU -> observer -> estimate -> defender -> command -> CMS bridge -> applied.
-A missed deadline is a frame the plant integrated without its answers (run.json).
+A missed deadline is a frame the plant integrated without its answers (run.json).  Before the
+runs it measures the machine's own floor (:func:`_common.wakeup_latency_ms`): how late a bare
+process at the chain's ``SCHED_FIFO`` priority wakes up for the same number of 10 ms deadlines,
+with no graph running.  A chain of hops cannot be faster than one wake-up.
 
     python bench/bench_latency.py [--plant linear|andes] [--duration 20]
                                   [--priorities normal,fifo] [--domain-id 61] [--out DIR]
@@ -21,7 +24,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _common import add_priorities, attack1_scenario, machine_speed_ms, priority_list, run_arguments
+from _common import (add_priorities, attack1_scenario, machine_speed_ms, priority_list,
+                     run_arguments, wakeup_latency_ms)
 from bench_profile import stages, traced_run
 
 GOAL_P99_MS = 2.0
@@ -37,6 +41,8 @@ def main() -> int:
     priorities = priority_list(a.priorities)
     speed = [machine_speed_ms()]
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="evshield-bench-latency-"))
+    n_frames = int(round(a.duration / 0.01))
+    floor, floor_got = wakeup_latency_ms(n_frames)
     results = []
     for i, prio in enumerate(priorities):
         sc = attack1_scenario(a, f"bench-latency-{a.plant}-{prio}", "realtime", prio)
@@ -59,6 +65,9 @@ def main() -> int:
         met = p99 <= GOAL_P99_MS and lat.max() <= GOAL_MAX_MS and share <= goal_missed
         print(f"{prio:<14} {got:<14} {lat.size:>6} {p50:7.3f} {p99:7.3f} {lat.max():7.3f} "
               f"{missed:>7}  {'met' if met else 'NOT met'}")
+    p50, p99 = np.percentile(floor, [50, 99])
+    print(f"{'bare wake-up':<14} {floor_got:<14} {floor.size:>6} {p50:7.3f} {p99:7.3f} "
+          f"{floor.max():7.3f}        (the machine's floor: how late a process wakes, no graph)")
     print(f"machine speed (bench/_common.machine_speed_ms, lower is faster): {speed[0]:.1f} ms "
           f"before, {speed[1]:.1f} ms after")
     print(f"runs and traces: {out}")

@@ -172,11 +172,12 @@ class NodeProcess:
         priority = self.spec.priority if append else "normal"
         if self.spec.start == "fork":
             why = self._fork(priority)
-            if not why:
+            if why is None:
                 log.close()
                 return
-            log.write(f"[launcher] {self.name} starts from scratch: {why}\n".encode())
-            log.flush()
+            if why:
+                log.write(f"[launcher] {self.name} starts from scratch: {why}\n".encode())
+                log.flush()
         try:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -189,20 +190,19 @@ class NodeProcess:
             log.close()
         self.started_by = "exec"
 
-    def _fork(self, priority: str) -> str:
-        """Fork the node from the fork server; why not ("" when it was forked)."""
+    def _fork(self, priority: str) -> str | None:
+        """Fork the node from the fork server: None if it was forked, else why not ("" for a
+        command line no server forks: not ``python -m evshield.noderun``, or no fork here)."""
         tail = forkserver.noderun_module(self.spec.argv)
-        if tail is None:
-            return "not a 'python -m evshield.noderun' command line"
-        server = forkserver.server_for(self.spec.argv[0], self.env)
+        server = forkserver.server_for(self.spec.argv[0], self.env) if tail else None
         if server is None:
-            return "no fork on this platform"
+            return ""
         try:
             self.proc = server.spawn(tail, self.env, str(self.log_path), priority)
         except forkserver.ForkServerError as exc:
             return str(exc)
         self.started_by = "fork"
-        return ""
+        return None
 
     @property
     def pid(self) -> int | None:

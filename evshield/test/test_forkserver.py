@@ -103,6 +103,7 @@ def test_a_command_line_the_server_cannot_fork_starts_from_scratch(tmp_path):
     g.start()
     assert g["plain"].started_by == "exec"
     assert g["plain"].wait(30) and g["plain"].poll() == 0
+    assert g["plain"].tail() == ["ok"]             # no word of a fork it never tried
     assert forkserver.noderun_module([sys.executable, "-m", "evshield.noderun", "m", "-x"]) == [
         "m", "-x"]
     assert forkserver.noderun_module([sys.executable, "-m", "other", "m"]) is None
