@@ -44,7 +44,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 #: Modules the server imports once: what every node imports before its own package (about
 #: 0.25 s of a node's 0.3 s start-up, ``python -X importtime``).  Third-party modules and the
