@@ -22,7 +22,7 @@ for _p in PACKAGES:          # the benchmark reads bags with evshield itself
     if str(REPO / _p) not in sys.path:
         sys.path.append(str(REPO / _p))
 
-from evshield.launcher import PRIORITIES  # noqa: E402 - after the path set-up above
+from evshield.launcher import PRIORITIES, STARTS  # noqa: E402 - after the path set-up above
 
 
 def env() -> dict:
@@ -64,6 +64,9 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     ap.add_argument("--gain-file")
     ap.add_argument("--priority", choices=PRIORITIES, default="fifo",
                     help="ros.priority of the run (default fifo: SCHED_FIFO for the chain)")
+    ap.add_argument("--node-start", choices=STARTS, default="fork",
+                    help="ros.node_start of the run (default fork: nodes forked from the "
+                         "launcher's fork server)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
     return ap
 
@@ -71,10 +74,10 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
 def attack1_scenario(a: argparse.Namespace, name: str, mode: str, priority: str) -> dict:
     """The run benchmarks' scenario: the paper's attack 1 (800 MW static on the case's attack
     buses at t = 5 s) against the gain file, no unmitigated twin, from the options of
-    :func:`run_arguments` (plant, duration, ROS domain, gain file)."""
+    :func:`run_arguments` (plant, duration, ROS domain, gain file, node start)."""
     return {"name": name, "duration_s": a.duration, "compare_no_mitigation": False,
             "ros": {"domain_id": a.domain_id, "mode": mode, "startup_timeout_s": 180.0,
-                    "priority": priority},
+                    "priority": priority, "node_start": a.node_start},
             "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
             "controller": {"gain_file": gain_file(a.gain_file)},
             "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}

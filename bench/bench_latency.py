@@ -1,7 +1,8 @@
 """PMU-frame-to-applied-set-point latency in realtime mode, under each CPU priority.
 
 Goals (issue 14): p99 <= 2 ms and max <= 5 ms over 2,000 frames with no missed deadline on
-the linear plant; on ANDES at most 0.5 % of the frames missing their deadline.  Runs the
+the linear plant; on ANDES at most 0.5 % of the frames missing their deadline (its latency
+is printed, not judged).  Runs the
 attack-1 scenario in realtime mode (``ros.mode: realtime``, the plant paced to the wall
 clock) once per ``--priorities`` entry (default: ``normal`` then ``fifo``, so the reference
 is measured in the same invocation), with the nodes' trace points on
@@ -54,15 +55,16 @@ def main() -> int:
         results.append((prio, lat, frames, missed, info.get("cpu_priority", {}).get("grid_sim", "?")))
     speed.append(machine_speed_ms())
     goal_missed = GOAL_MISSED[a.plant]
+    goals = (f"p99 <= {GOAL_P99_MS:g}, max <= {GOAL_MAX_MS:g}, " if a.plant == "linear" else "")
     print(f"\nplant {a.plant}, realtime, {a.duration:g} s: PMU frame -> applied set-point at the "
-          f"plant, ms (goals: p99 <= {GOAL_P99_MS:g}, max <= {GOAL_MAX_MS:g}, missed deadlines "
-          f"<= {goal_missed:.1%})")
+          f"plant, ms (goals: {goals}missed deadlines <= {goal_missed:.1%})")
     print(f"{'ros.priority':<14} {'plant got':<14} {'frames':>6} {'p50':>7} {'p99':>7} {'max':>7} "
           f"{'missed':>7}  goals")
     for prio, lat, frames, missed, got in results:
         p50, p99 = np.percentile(lat, [50, 99])
         share = missed / max(frames, 1)
-        met = p99 <= GOAL_P99_MS and lat.max() <= GOAL_MAX_MS and share <= goal_missed
+        met = share <= goal_missed and (a.plant != "linear" or (p99 <= GOAL_P99_MS and
+                                                               lat.max() <= GOAL_MAX_MS))
         print(f"{prio:<14} {got:<14} {lat.size:>6} {p50:7.3f} {p99:7.3f} {lat.max():7.3f} "
               f"{missed:>7}  {'met' if met else 'NOT met'}")
     p50, p99 = np.percentile(floor, [50, 99])

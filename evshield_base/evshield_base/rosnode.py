@@ -270,6 +270,19 @@ def spin_until_shutdown(executor, poll_s: float = 0.1, keep_going: Callable[[], 
         executor.spin_once(timeout_sec=poll_s)
 
 
+def freeze_setup() -> None:
+    """Collect once and move every object the node's set-up made (its case, model, gains,
+    imports) out of the garbage collector's reach: a full collection during the run then scans
+    only what the run makes.  Without it, the first full collection of the run scanned them
+    all: 40-90 ms in the ANDES plant about 1 s into a realtime run (``perf record`` showed
+    ``gc_collect_main``; seen in processes forked from :mod:`evshield.forkserver`, whose
+    collector counts start from the server's)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def run(node_factory: Callable[[], Node], prog: str, args=None,
         errors: tuple[type[BaseException], ...] = (ValueError, OSError),
         keep_going: Callable[[Node], bool] | None = None) -> int:
@@ -295,6 +308,7 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
     rc = 0
     try:
         node = node_factory()
+        freeze_setup()
         executor = make_executor()
         executor.add_node(node)
         spin_until_shutdown(executor, keep_going=None if keep_going is None else
