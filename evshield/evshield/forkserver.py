@@ -51,7 +51,7 @@ import threading
 PRELOAD = ("numpy", "yaml", "rclpy", "rclpy.node", "rclpy.qos", "rclpy.executors",
            "rclpy.experimental", "rclpy.serialization", "rclpy.clock", "rcl_interfaces.msg",
            "std_msgs.msg", "evshield_base.contract", "offline_synthesis.case_spec",
-           "offline_synthesis.gainfile", "setproctitle")
+           "offline_synthesis.gainfile", "setproctitle", "evshield.launcher")
 
 #: Modules the server imports once it has served a run and all of that run's nodes have ended
 #: (for :data:`IDLE_S`): what the plant imports when it loads its case (ANDES, the grid model:
@@ -193,18 +193,6 @@ class ForkServer:
                         self._answers[int(msg["id"])] = msg
                 self._cond.notify_all()
 
-    def close(self) -> None:
-        """End the server (the nodes it forked that are still running get SIGTERM)."""
-        try:
-            self._proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            self._proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait()
-
 
 def _gone_status(pid: int) -> int | None:
     """A node whose server ended: -SIGTERM once it has gone (its PDEATHSIG), None while alive."""
@@ -238,11 +226,6 @@ def server_for(python: str, env: dict) -> ForkServer | None:
 # The server process
 
 
-def _set_pdeathsig() -> None:
-    import ctypes
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
-
-
 def _set_title(title: str) -> None:
     """Show the node's own command line (``ps``, ``/proc/PID/cmdline``) instead of the
     server's: tools and people find a node by its module name."""
@@ -256,8 +239,9 @@ def _set_title(title: str) -> None:
 def _child(req: dict, server_pid: int) -> None:  # pragma: no cover - runs in the forked node
     rc = 1
     try:
+        from .launcher import _child_setup
         os.setsid()
-        _set_pdeathsig()
+        _child_setup(req.get("priority", "normal"))    # PDEATHSIG and fifo, as for an exec
         if os.getppid() != server_pid:          # the server ended before the PDEATHSIG was set
             os._exit(1)
         signal.set_wakeup_fd(-1)
@@ -272,12 +256,6 @@ def _child(req: dict, server_pid: int) -> None:  # pragma: no cover - runs in th
         os.environ.clear()                      # finds its space from the process's environ
         os.environ.update(req["env"])
         os.chdir(req["cwd"])
-        if req.get("priority") == "fifo":
-            try:
-                from .launcher import _set_fifo
-                _set_fifo(0)
-            except (OSError, AttributeError):
-                pass
         from . import noderun
         sys.argv = ["noderun"] + list(req["argv"])
         rc = noderun.main()
@@ -341,9 +319,9 @@ def _fork(hooks) -> int:
     return pid
 
 
-def _import_all(names) -> str:
-    """Import ``names`` (a failure is left to the node that needs the module), freeze what is
-    loaded, and say why the server may not fork now ("" if it may)."""
+def _import_all(names) -> None:
+    """Import ``names`` (a failure is left to the node that needs the module) and freeze what
+    is loaded."""
     for name in names:
         try:
             importlib.import_module(name)
@@ -352,8 +330,13 @@ def _import_all(names) -> str:
     import gc
     gc.collect()
     gc.freeze()                                 # no copy-on-write of the preloaded objects
+
+
+def _refusal(hooks) -> str:
+    """Why the server may not fork now ("" if it may): a thread other than LTTng-UST's
+    listeners (which ``hooks``, :func:`_lttng_fork_hooks`, park across a fork)."""
     threads = len(os.listdir("/proc/self/task"))
-    allowed = 1 + (_LTTNG_THREADS if _lttng_fork_hooks() else 0)
+    allowed = 1 + (_LTTNG_THREADS if hooks else 0)
     return (f"the server has {threads} threads after its imports (at most {allowed} can be "
             f"forked safely)" if threads > allowed else "")
 
@@ -366,8 +349,9 @@ def _serve() -> int:  # pragma: no cover - the server process (tests drive it th
     os.close(null)
     for var in _THREAD_VARS:                    # as every node sets before importing numpy
         os.environ.setdefault(var, "1")
-    refuse = _import_all(PRELOAD)
-    hooks = _lttng_fork_hooks()
+    _import_all(PRELOAD)
+    hooks = _lttng_fork_hooks()                 # rclpy's libraries have loaded LTTng-UST
+    refuse = _refusal(hooks)
     idle_pending = True                         # PRELOAD_IDLE not imported yet
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_r, False)
@@ -400,7 +384,8 @@ def _serve() -> int:  # pragma: no cover - the server process (tests drive it th
         idle = idle_pending and served and not live and not refuse
         ready, _, _ = select.select([proto_in, wake_r], [], [], IDLE_S if idle else None)
         if not ready and idle:
-            refuse = _import_all(PRELOAD_IDLE)
+            _import_all(PRELOAD_IDLE)
+            refuse = _refusal(hooks)
             idle_pending = False
             continue
         if wake_r in ready:

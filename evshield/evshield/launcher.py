@@ -136,7 +136,8 @@ def _set_fifo(tid: int) -> None:
 
 
 def _child_setup(priority: str) -> None:  # pragma: no cover - runs in the child before exec
-    """In the child before ``exec``: SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
+    """In the child before ``exec`` (or in a node forked by :mod:`evshield.forkserver`, where the
+    parent is the server): SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
     a killed launcher leaves no nodes behind and the recorder closes its bag cleanly), and
     ``fifo`` (a node restarted while the run goes on comes back at the run's priority; not
     permitted: left as it is)."""
@@ -162,7 +163,6 @@ class NodeProcess:
         self.env = env
         self.proc: subprocess.Popen | None = None
         self.expected_exit = False
-        self.started_by = ""      # "fork" or "exec": how the live process was started
 
     def start(self, append: bool = False) -> None:
         """Start the process (``append``: a restart, its output goes on in the same log, and
@@ -188,7 +188,6 @@ class NodeProcess:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
         finally:
             log.close()
-        self.started_by = "exec"
 
     def _fork(self, priority: str) -> str | None:
         """Fork the node from the fork server: None if it was forked, else why not ("" for a
@@ -201,8 +200,14 @@ class NodeProcess:
             self.proc = server.spawn(tail, self.env, str(self.log_path), priority)
         except forkserver.ForkServerError as exc:
             return str(exc)
-        self.started_by = "fork"
         return None
+
+    @property
+    def started_by(self) -> str:
+        """How the process was started: ``"fork"``, ``"exec"`` ("" before it was)."""
+        if self.proc is None:
+            return ""
+        return "fork" if isinstance(self.proc, forkserver.ForkedProcess) else "exec"
 
     @property
     def pid(self) -> int | None:
