@@ -52,6 +52,34 @@ def _quiet():
     return contextlib.redirect_stdout(io.StringIO())
 
 
+def residuals_reusable(ss) -> bool:
+    """Whether the models of ANDES system ``ss`` let a step start from the last step's
+    residuals (:meth:`GridCase._start_residuals`): each discrete component of theirs must
+    give the same flags when evaluated again at the same state and a later time.
+
+    True where every one is memoryless (limiters, comparisons, switchers; sorted limiters
+    switched off).  A derivative remembers the last step: it qualifies only in the
+    stabilizers that do not use it (``IEEEST`` with ``MODE`` other than 6, bus voltage
+    derivative), where its output is multiplied by a zero switch.  Delays, averages,
+    samplers and shunt adjusters do not.
+    """
+    from andes.core import discrete as d
+
+    memoryless = (d.LessThan, d.IsEqual, d.Limiter, d.Switcher)
+    for mdl in ss.exist.pflow_tds.values():
+        for comp in mdl.discrete.values():
+            if isinstance(comp, d.SortedLimiter):
+                if comp.enable:
+                    return False
+            elif isinstance(comp, d.Derivative):
+                if not (mdl.class_name == "IEEEST" and np.all(mdl.MODE.v != 6)):
+                    return False
+            elif isinstance(comp, (d.Delay, d.Sampling, d.ShuntAdjust, d.RateLimiter,
+                                   d.DeadBand, d.Selector)) or not isinstance(comp, memoryless):
+                return False
+    return True
+
+
 def generator_names(buses) -> tuple[str, ...]:
     """``G<bus>`` per machine, in order; a second machine at a bus is ``G<bus>_2``, and so on."""
     seen: dict[int, int] = {}
@@ -199,6 +227,11 @@ class GridCase:
         self._low_v = np.zeros(self._base_uid.size, dtype=bool)
         self._omega_addr = ss.GENROU.omega.a.copy()
         self._steps = 0
+        #: whether every model's residuals (``var.e``) and ``dae.f`` are those of the
+        #: present state, so that a step may start from them (:meth:`_start_residuals`)
+        self._residuals_current = False
+        #: whether the case's models allow that at all (:func:`residuals_reusable`)
+        self._reuse_residuals = residuals_reusable(ss)
         self._initialized = True
 
     def _require_init(self):
@@ -283,7 +316,8 @@ class GridCase:
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
             ss.b_update(models)
-            tds.do_switch()
+            if tds.do_switch():
+                self._residuals_current = False
 
     def _step(self) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
@@ -359,7 +393,7 @@ class GridCase:
         tds.x0[:] = dae.x
         tds.y0[:] = dae.y
         tds.f0[:] = dae.f
-        tds.fg_update(models=models)
+        self._start_residuals()
         g_scale = tds.config.g_scale * tds.h if tds.config.g_scale > 0 else 1.0
         while True:
             if (dae.t == 0 or tds.custom_event or not tds.last_converged
@@ -398,10 +432,41 @@ class GridCase:
         if not tds.converged:
             self._restore_step()
         tds.last_converged = tds.converged
+        # the last evaluation is at the converged state: the next step may start from it
+        # unless an anti-windup limiter pegged a state (its residuals were taken before the
+        # peg) or the limiters were locked against chattering (ANDES: after 4 iterations)
+        self._residuals_current = (tds.converged and self._reuse_residuals and tds.niter <= 4
+                                   and not any(item.x_set for item in ss.antiwindups))
         return tds.converged
+
+    def _start_residuals(self) -> None:
+        """The residuals a step starts from: those of its start state with the present inputs.
+
+        The start state is the last step's converged state, where that step's Newton loop
+        last evaluated every model.  Between steps only the loads' powers change
+        (:meth:`set_ev`, :meth:`set_attack`), and only the ``PQ`` model's equations read
+        them, so when those residuals are current only ``PQ`` is evaluated again and the
+        algebraic residuals are collected anew: about 0.1 ms against ANDES's 0.65 ms for
+        every model, one of the 2.1 evaluations of a step.  The result is the same to the
+        bit (``tests/test_grid.py``).  Anything else (a restored or halved step, a switch,
+        a trip, a load-mode change) makes them stale and the step evaluates every model.
+        """
+        ss = self.system
+        tds, dae = ss.TDS, ss.dae
+        if not self._residuals_current or tds.custom_event:
+            tds.fg_update(models=ss.exist.pflow_tds)
+            return
+        pq = ss.PQ
+        pq.s_update_var()
+        pq.l_update_var(dae_t=dae.t, niter=tds.niter, err=tds.mis[-1])
+        pq.g_update()
+        dae.g[:] = 0.0
+        ss._e_to_dae("g")
+        ss.g_islands()
 
     def _restore_step(self) -> None:
         ss = self.system
+        self._residuals_current = False
         ss.dae.x[:] = ss.TDS.x0
         ss.dae.y[:] = ss.TDS.y0
         ss.dae.f[:] = ss.TDS.f0
@@ -447,6 +512,7 @@ class GridCase:
         ss.switch_action(ss.exist.pflow_tds)
         ss.vars_to_models()
         ss.TDS.custom_event = True
+        self._residuals_current = False
 
     def freq_hz(self) -> np.ndarray:
         """Generator rotor frequencies, Hz, shape (n_gen,), in :attr:`gen_names` order.

@@ -257,6 +257,79 @@ def test_newton_step_without_line_search_matches_andes_own_step(feedback, subste
         assert evals < 0.95 * evals_ref, (evals, evals_ref)   # 3.1 against 3.5
 
 
+def _step_trace(g: GridCase, reuse: bool, events) -> tuple[np.ndarray, int]:
+    """Frequencies and rotor angles of a 300-frame run with the attack of _attack_run's
+    static or feedback kind (``events``: frame -> callable(g) for a trip), starting each
+    step from the last step's residuals (``reuse``) or not; and how many steps did."""
+    g.init()
+    g._reuse_residuals = reuse
+    started = [0]
+    start = g._start_residuals
+
+    def counted():
+        started[0] += g._residuals_current and not g.system.TDS.custom_event
+        start()
+
+    g._start_residuals = counted
+    out = []
+    for k in range(300):
+        if k in events:
+            events[k](g)
+        if k >= 50:
+            g.set_attack([200.0] * 4)
+            g.set_ev(np.full(len(g.ev_buses), 30.0 * np.sin(0.2 * k)), np.zeros(len(g.ev_buses)))
+        g.advance((k + 1) * DT_S)
+        out.append(np.concatenate([g.freq_hz(), g.system.dae.x, g.system.dae.y]))
+    return np.array(out), started[0]
+
+
+@pytest.mark.parametrize("case, pss, events", [
+    (None, None, {}),
+    (None, None, {120: lambda g: g.trip_line(16, 17)}),
+    ("ieee39_static_exciters.xlsx", False, {}),
+], ids=["new_england", "line_trip", "static_exciters_on_limits"])
+def test_step_from_the_last_residuals_is_bit_identical(case, pss, events):
+    """A step starts from the residuals its start state already has (only the loads
+    evaluated again, GridCase._start_residuals): every state and algebraic variable the
+    same to the bit as evaluating every model, with a line trip, and in the stabilizer-less
+    static-exciter case whose exciters sit on their limits (a pegged state's residuals are
+    not reused); and most steps did start from them."""
+    from offline_synthesis.grid import DEFAULT_CASE
+
+    path = None if case is None else DEFAULT_CASE.parent / case
+    full, _ = _step_trace(GridCase(path, pss=pss), False, events)
+    reused, started = _step_trace(GridCase(path, pss=pss), True, events)
+    assert np.array_equal(full, reused)
+    assert np.abs(full[:, :10] - 60.0).max() > 0.02           # the run moved the machines
+    assert started > (200 if case is None else 100), started
+
+
+def test_residual_reuse_refused_for_components_with_memory():
+    """A model with a delay, a dead band or a sorted limiter that is switched on makes
+    every step evaluate every model; the New England models qualify."""
+    from types import SimpleNamespace
+
+    from andes.core import discrete as d
+
+    from offline_synthesis.grid import residuals_reusable
+
+    def system(comp, name="X"):
+        mdl = SimpleNamespace(class_name=name, discrete={"c": comp})
+        return SimpleNamespace(exist=SimpleNamespace(pflow_tds={name: mdl}))
+
+    u = SimpleNamespace(v=np.zeros(1))
+    assert not residuals_reusable(system(d.Delay(u=u, mode="step", delay=1)))
+    assert not residuals_reusable(system(d.Derivative(u=u)))
+    assert not residuals_reusable(system(d.DeadBand(u=u, center=0.0, lower=-1.0, upper=1.0)))
+    on = d.SortedLimiter(u=u, lower=u, upper=u, enable=True)
+    assert not residuals_reusable(system(on))
+    assert residuals_reusable(system(d.LessThan(u=u, bound=u)))
+    g = GridCase()
+    assert residuals_reusable(g.system)
+    g.system.IEEEST.MODE.v[0] = 6                # the voltage derivative as input
+    assert not residuals_reusable(g.system)
+
+
 def test_andes_keeps_no_debug_log_file():
     """A case load leaves nothing in <tmp>/andes-*: no new folder, the ANDES logger has no
     file handler and makes no DEBUG records."""
