@@ -60,6 +60,10 @@ class Plant(Protocol):
     def advance(self, t_end_ns: int) -> None:
         """Integrate to ``t_end_ns`` holding the inputs."""
 
+    def finish_step(self) -> None:
+        """Work of the last ``advance`` that its frame does not need (done after publishing
+        it; the next call of any other method does it otherwise)."""
+
     def freq_hz(self) -> np.ndarray:
         """(n_gen,) absolute generator frequencies, Hz."""
 
@@ -127,6 +131,9 @@ class LinearPlant:
             n -= j
         self.t_ns = t_end_ns
 
+    def finish_step(self) -> None:
+        pass
+
     def freq_hz(self) -> np.ndarray:
         return NOMINAL_FREQ_HZ + self._C @ self._x + self._DD @ self._v
 
@@ -152,7 +159,10 @@ class AndesPlant:
         self.case.set_attack(attack)
 
     def advance(self, t_end_ns: int) -> None:
-        self.case.advance(t_end_ns / NS_PER_S)
+        self.case.advance(t_end_ns / NS_PER_S, defer_finish=True)
+
+    def finish_step(self) -> None:
+        self.case.finish_step()
 
     def freq_hz(self) -> np.ndarray:
         return np.asarray(self.case.freq_hz(), dtype=float)
@@ -594,6 +604,12 @@ class GridSimCore:
         return ev and attack
 
     # --------------------------------------------------------------- step
+    def finish_step(self) -> None:
+        """The plant's work left from the last :meth:`step` that its frame does not need:
+        call it after publishing the frame, while the frame travels (else the next step
+        does it first)."""
+        self.plant.finish_step()
+
     def step(self, complete: bool = True) -> None:
         """Integrate the current frame interval and move to the next frame.
 

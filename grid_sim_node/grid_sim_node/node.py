@@ -297,6 +297,9 @@ class GridSimNode(Node):
             self._frame_wall_s += time.monotonic() - t0
             self._resends = 0
             self.publish_frame()
+            t0 = time.monotonic()
+            self.core.finish_step()          # the plant's rest of the step, while the frame travels
+            self._frame_wall_s += time.monotonic() - t0
             if self.realtime and self.core.done:
                 self.finish(self.end_note())
             # lock-step: a withheld frame reached nobody, so nobody answers it: go on now

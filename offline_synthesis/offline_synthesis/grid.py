@@ -232,6 +232,11 @@ class GridCase:
         self._residuals_current = False
         #: whether the case's models allow that at all (:func:`residuals_reusable`)
         self._reuse_residuals = residuals_reusable(ss)
+        #: a converged step whose end (:meth:`finish_step`) is still to be done
+        self._unfinished = False
+        # the frequencies may be read before that only if no limiter can peg a rotor speed
+        pegged = {int(a) for item in ss.antiwindups for a in np.atleast_1d(item.state.a)}
+        self._may_defer = not pegged & {int(a) for a in self._omega_addr}
         self._initialized = True
 
     def _require_init(self):
@@ -255,6 +260,7 @@ class GridCase:
             Reactive power, Mvar.
         """
         self._require_init()
+        self.finish_step()
         p = self._vector("p_mw", p_mw, len(self.ev_buses))
         q = self._vector("q_mvar", q_mvar, len(self.ev_buses))
         pq = self.system.PQ
@@ -264,6 +270,7 @@ class GridCase:
     def set_attack(self, p_mw) -> None:
         """Set the attack loads, MW per attacked bus (positive = more load)."""
         self._require_init()
+        self.finish_step()
         p = self._vector("p_mw", p_mw, len(self.attack_buses))
         pq = self.system.PQ
         pq.Ppf.v[self._atk_uid] = self._ppf0[self._atk_uid] + p / S_BASE_MVA
@@ -277,7 +284,7 @@ class GridCase:
             raise ValueError(f"{name}: non-finite value")
         return arr
 
-    def advance(self, t_end_s: float) -> None:
+    def advance(self, t_end_s: float, defer_finish: bool = False) -> None:
         """Integrate the nonlinear DAE from :attr:`t_s` to ``t_end_s``.
 
         Implicit trapezoidal steps of :attr:`step_s` (the last one shortened
@@ -285,6 +292,15 @@ class GridCase:
         ``TDS.run`` (whose per-call set-up costs more than a step); a step
         that does not converge is retried at half size, down to 1/64 of it.
         The Jacobian is refreshed every :data:`JACOBIAN_REFRESH_STEPS` steps.
+
+        Parameters
+        ----------
+        t_end_s : float
+            Time to integrate to, s.
+        defer_finish : bool
+            Leave the end of the last step (:meth:`finish_step`) to the caller: the state
+            and :meth:`freq_hz` are final, and the caller can publish them first.  Every
+            other method finishes the step before it reads or changes the case.
 
         Raises
         ------
@@ -296,6 +312,7 @@ class GridCase:
         tds, dae = ss.TDS, ss.dae
         models = ss.exist.pflow_tds
         while t_end_s - dae.t > 1e-9:
+            self.finish_step()
             h = min(self.step_s, t_end_s - dae.t)
             self._steps += 1
             if self._steps % JACOBIAN_REFRESH_STEPS == 0:
@@ -315,9 +332,35 @@ class GridCase:
                 ss.vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
-            ss.b_update(models)
-            if tds.do_switch():
-                self._residuals_current = False
+        if not (defer_finish and self._may_defer):
+            self.finish_step()
+
+    def finish_step(self) -> None:
+        """End the last converged step: evaluate every model at its state (the residuals
+        the next step starts from), the observables, and the switches due.
+
+        Nothing of the step's state depends on it but anti-windup limiters' pegs, which
+        ANDES applies with the evaluation (never to a rotor speed: :meth:`advance` does not
+        defer this otherwise).  In the control room the plant publishes the frame first and
+        does this while the frame travels (``grid_sim_node``): 0.65 ms of a 1.9 ms step off
+        the lock-step chain.  A no-op when there is nothing to finish.
+        """
+        if not self._unfinished:
+            return
+        self._unfinished = False
+        ss = self.system
+        tds, models = ss.TDS, ss.exist.pflow_tds
+        tds.niter -= 1              # as the Newton loop's own last evaluation sees it
+        tds.fg_update(models=models)
+        tds.niter += 1
+        # the next step may start from these residuals unless an anti-windup limiter pegged
+        # a state (its residuals were taken before the peg) or the limiters were locked
+        # against chattering (ANDES: after 4 iterations)
+        self._residuals_current = (self._reuse_residuals and tds.niter <= 4
+                                   and not any(item.x_set for item in ss.antiwindups))
+        ss.b_update(models)
+        if tds.do_switch():
+            self._residuals_current = False
 
     def _step(self) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
@@ -422,21 +465,18 @@ class GridCase:
             dae.x -= inc[:dae.n]
             dae.y -= inc[dae.n:dae.n + dae.m]
             ss.vars_to_models()
+            if mis <= tds.config.tol:
+                tds.niter += 1
+                tds.converged = True
+                self._unfinished = True     # its last evaluation: finish_step
+                break
             tds.fg_update(models=models)
             tds.niter += 1
-            if mis <= tds.config.tol:
-                tds.converged = True
-                break
             if tds.niter > tds.config.max_iter or (mis > 1e6 and mis > 1e6 * tds.mis[0]):
                 break
         if not tds.converged:
             self._restore_step()
         tds.last_converged = tds.converged
-        # the last evaluation is at the converged state: the next step may start from it
-        # unless an anti-windup limiter pegged a state (its residuals were taken before the
-        # peg) or the limiters were locked against chattering (ANDES: after 4 iterations)
-        self._residuals_current = (tds.converged and self._reuse_residuals and tds.niter <= 4
-                                   and not any(item.x_set for item in ss.antiwindups))
         return tds.converged
 
     def _start_residuals(self) -> None:
@@ -466,7 +506,7 @@ class GridCase:
 
     def _restore_step(self) -> None:
         ss = self.system
-        self._residuals_current = False
+        self._residuals_current = self._unfinished = False
         ss.dae.x[:] = ss.TDS.x0
         ss.dae.y[:] = ss.TDS.y0
         ss.dae.f[:] = ss.TDS.f0
@@ -506,6 +546,7 @@ class GridCase:
     def _trip(self, model: str, idx: list) -> None:
         """Switch devices off like ANDES's Toggle: status, switch actions, fresh Jacobian."""
         self._require_init()
+        self.finish_step()
         ss = self.system
         for i in idx:
             ss.set_status(model, i, 0)
@@ -557,6 +598,7 @@ class GridCase:
         power balance of its bus with derivative ``1/S_base``.
         """
         self._require_init()
+        self.finish_step()
         A, B_all, names = self._reduced_state_matrix()
         n_ev = len(self.ev_buses)
         B, Bd = B_all[:, :2 * n_ev], B_all[:, 2 * n_ev:]

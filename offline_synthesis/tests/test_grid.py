@@ -257,12 +257,14 @@ def test_newton_step_without_line_search_matches_andes_own_step(feedback, subste
         assert evals < 0.95 * evals_ref, (evals, evals_ref)   # 3.1 against 3.5
 
 
-def _step_trace(g: GridCase, reuse: bool, events) -> tuple[np.ndarray, int]:
-    """Frequencies and rotor angles of a 300-frame run with the attack of _attack_run's
-    static or feedback kind (``events``: frame -> callable(g) for a trip), starting each
-    step from the last step's residuals (``reuse``) or not; and how many steps did."""
+def _step_trace(g: GridCase, fast: bool, events) -> tuple[np.ndarray, int]:
+    """Frequencies, states and algebraic variables of a 300-frame run, 4 x 200 MW and
+    EV set-points moving from frame 50 (``events``: frame -> callable(g), e.g. a trip);
+    ``fast``: each step starts from the last step's residuals, and the frame's frequencies
+    are read before the step is finished (as the plant publishes them); and how many steps
+    started from those residuals."""
     g.init()
-    g._reuse_residuals = reuse
+    g._reuse_residuals = fast
     started = [0]
     start = g._start_residuals
 
@@ -278,8 +280,10 @@ def _step_trace(g: GridCase, reuse: bool, events) -> tuple[np.ndarray, int]:
         if k >= 50:
             g.set_attack([200.0] * 4)
             g.set_ev(np.full(len(g.ev_buses), 30.0 * np.sin(0.2 * k)), np.zeros(len(g.ev_buses)))
-        g.advance((k + 1) * DT_S)
-        out.append(np.concatenate([g.freq_hz(), g.system.dae.x, g.system.dae.y]))
+        g.advance((k + 1) * DT_S, defer_finish=fast)
+        f = g.freq_hz()
+        g.finish_step()
+        out.append(np.concatenate([f, g.system.dae.x, g.system.dae.y]))
     return np.array(out), started[0]
 
 
@@ -290,10 +294,12 @@ def _step_trace(g: GridCase, reuse: bool, events) -> tuple[np.ndarray, int]:
 ], ids=["new_england", "line_trip", "static_exciters_on_limits"])
 def test_step_from_the_last_residuals_is_bit_identical(case, pss, events):
     """A step starts from the residuals its start state already has (only the loads
-    evaluated again, GridCase._start_residuals): every state and algebraic variable the
-    same to the bit as evaluating every model, with a line trip, and in the stabilizer-less
-    static-exciter case whose exciters sit on their limits (a pegged state's residuals are
-    not reused); and most steps did start from them."""
+    evaluated again, GridCase._start_residuals), and its own end (evaluation at the new
+    state, GridCase.finish_step) comes after its frequencies are read: every frequency,
+    state and algebraic variable the same to the bit as evaluating every model in every
+    step, with a line trip, and in the stabilizer-less static-exciter case whose exciters
+    sit on their limits (a pegged state's residuals are not reused); and most steps did
+    start from them."""
     from offline_synthesis.grid import DEFAULT_CASE
 
     path = None if case is None else DEFAULT_CASE.parent / case
