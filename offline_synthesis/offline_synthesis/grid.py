@@ -234,6 +234,7 @@ class GridCase:
         self._reuse_residuals = residuals_reusable(ss)
         #: a converged step whose end (:meth:`finish_step`) is still to be done
         self._unfinished = False
+        self._refreshed = 0
         # the frequencies may be read before that only if no limiter can peg a rotor speed
         pegged = {int(a) for item in ss.antiwindups for a in np.atleast_1d(item.state.a)}
         self._may_defer = not pegged & {int(a) for a in self._omega_addr}
@@ -315,11 +316,8 @@ class GridCase:
             self.finish_step()
             h = min(self.step_s, t_end_s - dae.t)
             self._steps += 1
-            if self._steps % JACOBIAN_REFRESH_STEPS == 0:
-                # ANDES reuses the t = 0 Jacobian until a step fails; a fresher one
-                # saves about one Newton iteration per step (profiled: -25 % time).
-                ss.j_update(models=models)
-                tds.solver.worker.factorize = True
+            if self._steps % JACOBIAN_REFRESH_STEPS == 0 and self._refreshed != self._steps:
+                self._refresh_jacobian()
             for _ in range(7):
                 tds.h = h
                 dae.t += h
@@ -337,7 +335,8 @@ class GridCase:
 
     def finish_step(self) -> None:
         """End the last converged step: evaluate every model at its state (the residuals
-        the next step starts from), the observables, and the switches due.
+        the next step starts from), the observables, the switches due, and the Jacobians
+        when the next step is one that refreshes them.
 
         Nothing of the step's state depends on it but anti-windup limiters' pegs, which
         ANDES applies with the evaluation (never to a rotor speed: :meth:`advance` does not
@@ -361,6 +360,19 @@ class GridCase:
         ss.b_update(models)
         if tds.do_switch():
             self._residuals_current = False
+        if (self._steps + 1) % JACOBIAN_REFRESH_STEPS == 0:
+            self._refresh_jacobian()        # the next step's, ahead of it
+            self._refreshed = self._steps + 1
+
+    def _refresh_jacobian(self) -> None:
+        """Evaluate the Jacobians at the present state; the next solve factorizes them.
+
+        ANDES reuses the t = 0 Jacobian until a step fails; a fresher one every
+        :data:`JACOBIAN_REFRESH_STEPS` steps saves about one Newton iteration per step
+        (profiled: -25 % time)."""
+        ss = self.system
+        ss.j_update(models=ss.exist.pflow_tds)
+        ss.TDS.solver.worker.factorize = True
 
     def _step(self) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
