@@ -269,7 +269,11 @@ class GridSimNode(Node):
         self.publish_frame()
 
     def _maybe_advance(self) -> None:
-        if (self.state == "running" and not self.realtime
+        if self.state == "running" and self.realtime:
+            if self.core.answered(self.expect_ev, self.expect_attack):
+                self._finish_step()         # in the frame's slack, after its answers
+            return
+        if (self.state == "running"
                 and self.core.answered(self.expect_ev, self.expect_attack)):
             if self.recorder_max_lag > 0 and self.recorder_behind(self.recorder_max_lag):
                 self.core.counters.recorder_waits += 1
@@ -297,15 +301,21 @@ class GridSimNode(Node):
             self._frame_wall_s += time.monotonic() - t0
             self._resends = 0
             self.publish_frame()
-            t0 = time.monotonic()
-            self.core.finish_step()          # the plant's rest of the step, while the frame travels
-            self._frame_wall_s += time.monotonic() - t0
+            if not self.realtime:
+                self._finish_step()         # lock-step: while the frame travels
             if self.realtime and self.core.done:
                 self.finish(self.end_note())
             # lock-step: a withheld frame reached nobody, so nobody answers it: go on now
             if self.realtime or not self.core.withheld:
                 return
             complete = True
+
+    def _finish_step(self) -> None:
+        """The plant's rest of the step that made the frame (``GridSimCore.finish_step``);
+        otherwise the next step does it first."""
+        t0 = time.monotonic()
+        self.core.finish_step()
+        self._frame_wall_s += time.monotonic() - t0
 
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
