@@ -146,8 +146,8 @@ class GridSimNode(Node):
         clock = ru.steady_clock()
         poll = min(0.02, deadline_s / 5)
         self.create_timer(poll, self.poll_callback, clock=clock)
-        if self.realtime:
-            self.create_timer(frame_period_s, self.realtime_callback, clock=clock)
+        self._frame_timer = (self.create_timer(frame_period_s, self.realtime_callback, clock=clock)
+                             if self.realtime else None)
         self.create_timer(diag_period_s, self.diag_callback, clock=clock)
         self.get_logger().info(
             f"plant {plant}, {len(self.gen_names)} generators, {config.n_frames} frames of "
@@ -266,6 +266,8 @@ class GridSimNode(Node):
         self._t_first = time.monotonic()
         self.publish_status()
         self.get_logger().info("run started")
+        if self._frame_timer is not None:
+            self._frame_timer.reset()       # frame 0 gets a whole period for its answers too
         self.publish_frame()
 
     def _maybe_advance(self) -> None:
