@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from offline_synthesis.grid import GridCase
+from offline_synthesis.grid import GridCase, count_evaluations
 
 WAYS = ("reference", "residuals reused", "+ end deferred")
 
@@ -39,15 +39,7 @@ def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
     g.init()
     g._reuse_residuals = way != "reference"
     defer = way == "+ end deferred"
-    tds = g.system.TDS
-    evals = [0]
-    fg_update = tds.fg_update
-
-    def counted(*args, **kwargs):
-        evals[0] += 1
-        return fg_update(*args, **kwargs)
-
-    tds.fg_update = counted
+    evals = count_evaluations(g)
     f = np.empty((frames, len(g.gen_names)))
     critical = total = 0.0
     for k in range(frames):

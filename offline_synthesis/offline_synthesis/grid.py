@@ -80,6 +80,22 @@ def residuals_reusable(ss) -> bool:
     return True
 
 
+def count_evaluations(grid: "GridCase") -> list[int]:
+    """Count the evaluations of every model (ANDES's ``TDS.fg_update``) ``grid`` makes from
+    now on, its own Newton loop's and ANDES's; returns the counter, a one-element list
+    (tests and benchmarks)."""
+    tds = grid.system.TDS
+    calls = [0]
+    fg_update = tds.fg_update
+
+    def counted(*args, **kwargs):
+        calls[0] += 1
+        return fg_update(*args, **kwargs)
+
+    tds.fg_update = counted
+    return calls
+
+
 def generator_names(buses) -> tuple[str, ...]:
     """``G<bus>`` per machine, in order; a second machine at a bus is ``G<bus>_2``, and so on."""
     seen: dict[int, int] = {}

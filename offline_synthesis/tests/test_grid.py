@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from offline_synthesis.errors import CaseError, DimensionError
-from offline_synthesis.grid import ATTACK_BUSES, LOAD_BUSES, GridCase
+from offline_synthesis.grid import ATTACK_BUSES, LOAD_BUSES, GridCase, count_evaluations
 from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 from step_check import step_against_linear
 
@@ -212,15 +212,7 @@ def _attack_run(g: GridCase, feedback: bool, substeps: bool, n: int = 400):
     frequency (saturated, as attack 3), and residual evaluations per frame.  ``substeps``:
     every third frame in steps of 3 and 7 ms, with the EV set-points changed at each (the
     plant's ``input_timing: exact``)."""
-    tds = g.system.TDS
-    calls = [0]
-    fg_update = tds.fg_update
-
-    def counted(*args, **kwargs):
-        calls[0] += 1
-        return fg_update(*args, **kwargs)
-
-    tds.fg_update = counted
+    calls = count_evaluations(g)
     y = []
     for k in range(n):
         if k >= 50:
