@@ -251,6 +251,8 @@ class GridCase:
         #: a converged step whose end (:meth:`finish_step`) is still to be done
         self._unfinished = False
         self._refreshed = 0
+        #: (step size and residual scale, KLU numeric factorization) of ``TDS.Ac``
+        self._factors = None
         # the frequencies may be read before that only if no limiter can peg a rotor speed
         pegged = {int(a) for item in ss.antiwindups for a in np.atleast_1d(item.state.a)}
         self._may_defer = not pegged & {int(a) for a in self._omega_addr}
@@ -389,6 +391,45 @@ class GridCase:
         ss = self.system
         ss.j_update(models=ss.exist.pflow_tds)
         ss.TDS.solver.worker.factorize = True
+        self._factors = None
+
+    def _newton_increment(self, g_scale: float) -> np.ndarray:
+        """Solve the step's Newton system for the increment (ANDES's ``TDS.Ac`` and ``qg``).
+
+        The matrix depends on the Jacobians and the step size only, so it and its KLU
+        factorization are kept until either changes: the same factors, and the same
+        increment to the bit, as building and factorizing it again in every iteration as
+        ANDES does (0.1 ms of each iteration here).  Other linear solvers than KLU go through
+        ANDES.  A singular matrix gives NaN (the step is then halved).
+        """
+        from kvxopt import matrix
+
+        from andes.linsolvers.suitesparse import KLUSolver
+
+        tds, dae = self.system.TDS, self.system.dae
+        worker = tds.solver.worker
+        key = (tds.h, g_scale)
+        if not isinstance(worker, KLUSolver):
+            tds.Ac = tds.method.calc_jac(tds, g_scale * dae.gx, g_scale * dae.gy)
+            return np.asarray(tds.solver.solve(tds.Ac, matrix(tds.qg))).ravel()
+        if self._factors is None or self._factors[0] != key or worker.factorize:
+            tds.Ac = tds.method.calc_jac(tds, g_scale * dae.gx, g_scale * dae.gy)
+            if worker.factorize or worker.F is None:
+                worker.F = worker._symbolic(tds.Ac)
+                worker.factorize = False
+            try:
+                try:
+                    numeric = worker._numeric(tds.Ac, worker.F)
+                except ValueError:          # the pattern changed: analyse it again
+                    worker.F = worker._symbolic(tds.Ac)
+                    numeric = worker._numeric(tds.Ac, worker.F)
+            except ArithmeticError:         # singular
+                self._factors = None
+                return np.full(dae.n + dae.m, np.nan)
+            self._factors = (key, numeric)
+        b = matrix(tds.qg)
+        worker._solve(tds.Ac, worker.F, self._factors[1], b)
+        return np.ravel(b)
 
     def _step(self) -> bool:
         """One trapezoid step with the case loads' low-voltage conversion.
@@ -453,8 +494,6 @@ class GridCase:
         voltages past their limits (0.10 pu), so it is not done.  On failure the step's start
         is restored.
         """
-        from kvxopt import matrix
-
         ss = self.system
         tds, dae = ss.TDS, ss.dae
         models = ss.exist.pflow_tds
@@ -470,15 +509,13 @@ class GridCase:
             if (dae.t == 0 or tds.custom_event or not tds.last_converged
                     or (tds.niter > 4 and (tds.niter + 1) % 3 == 0)
                     or dae.t - tds._last_switch_t < 0.1):
-                ss.j_update(models=models)
-                tds.solver.worker.factorize = True
-            tds.Ac = tds.method.calc_jac(tds, g_scale * dae.gx, g_scale * dae.gy)
+                self._refresh_jacobian()
             tds.qg[:dae.n] = tds.method.calc_q(dae.x, dae.f, dae.Tf, tds.h, tds.x0, tds.f0)
             for item in ss.antiwindups:
                 for key, _, eqval in item.x_set:
                     np.put(tds.qg, key, eqval)
             tds.qg[dae.n:] = g_scale * dae.g
-            inc = np.asarray(tds.solver.solve(tds.Ac, matrix(tds.qg))).ravel()
+            inc = self._newton_increment(g_scale)
             if np.isnan(inc).any():
                 break
             if tds.config.reset_tiny:
@@ -654,6 +691,8 @@ class GridCase:
         dae = ss.dae
         with _quiet():
             ss.j_update(models=ss.exist.pflow_tds)
+        self._factors = None                # the stepping's matrix goes with the Jacobians
+        ss.TDS.solver.worker.factorize = True
         # input columns: P then Q of each EV bus, then P of each attack bus
         bus_uid = {int(b): i for i, b in enumerate(ss.Bus.idx.v)}
         rows = []
