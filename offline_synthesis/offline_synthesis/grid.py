@@ -352,8 +352,8 @@ class GridCase:
             self.finish_step()
 
     def finish_step(self) -> None:
-        """End the last converged step: evaluate every model at its state (the residuals
-        the next step starts from), the observables, the switches due, and the Jacobians
+        """End the last converged step: copy its state into the models and evaluate every
+        model there (the residuals the next step starts from), the observables, the switches due, and the Jacobians
         when the next step is one that refreshes them.
 
         Nothing of the step's state depends on it but anti-windup limiters' pegs, which
@@ -367,6 +367,7 @@ class GridCase:
         self._unfinished = False
         ss = self.system
         tds, models = ss.TDS, ss.exist.pflow_tds
+        ss.vars_to_models()
         tds.niter -= 1              # as the Newton loop's own last evaluation sees it
         tds.fg_update(models=models)
         tds.niter += 1
@@ -529,12 +530,12 @@ class GridCase:
                 tds.mis_inc.append(mis)
             dae.x -= inc[:dae.n]
             dae.y -= inc[dae.n:dae.n + dae.m]
-            ss.vars_to_models()
             if mis <= tds.config.tol:
                 tds.niter += 1
                 tds.converged = True
-                self._unfinished = True     # its last evaluation: finish_step
+                self._unfinished = True     # the models' copy and last evaluation: finish_step
                 break
+            ss.vars_to_models()
             tds.fg_update(models=models)
             tds.niter += 1
             if tds.niter > tds.config.max_iter or (mis > 1e6 and mis > 1e6 * tds.mis[0]):
