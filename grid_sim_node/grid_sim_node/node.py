@@ -271,16 +271,14 @@ class GridSimNode(Node):
         self.publish_frame()
 
     def _maybe_advance(self) -> None:
-        if self.state == "running" and self.realtime:
-            if self.core.answered(self.expect_ev, self.expect_attack):
-                self._finish_step()         # in the frame's slack, after its answers
+        if self.state != "running" or not self.core.answered(self.expect_ev, self.expect_attack):
             return
-        if (self.state == "running"
-                and self.core.answered(self.expect_ev, self.expect_attack)):
-            if self.recorder_max_lag > 0 and self.recorder_behind(self.recorder_max_lag):
-                self.core.counters.recorder_waits += 1
-                self._frame_sent = time.monotonic()      # answered: no resend while waiting
-                return
+        if self.realtime:
+            self._finish_step()             # in the frame's slack, after its answers
+        elif self.recorder_max_lag > 0 and self.recorder_behind(self.recorder_max_lag):
+            self.core.counters.recorder_waits += 1
+            self._frame_sent = time.monotonic()          # answered: no resend while waiting
+        else:
             self.advance(complete=True)
 
     def advance(self, complete: bool) -> None:

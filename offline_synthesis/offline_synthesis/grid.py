@@ -57,11 +57,12 @@ def residuals_reusable(ss) -> bool:
     residuals (:meth:`GridCase._start_residuals`): each discrete component of theirs must
     give the same flags when evaluated again at the same state and a later time.
 
-    True where every one is memoryless (limiters, comparisons, switchers; sorted limiters
-    switched off).  A derivative remembers the last step: it qualifies only in the
-    stabilizers that do not use it (``IEEEST`` with ``MODE`` other than 6, bus voltage
-    derivative), where its output is multiplied by a zero switch.  Delays, averages,
-    samplers and shunt adjusters do not.
+    True where every one is memoryless (limiters, anti-windup limiters, comparisons,
+    switchers; sorted limiters switched off).  A derivative remembers the last step: it
+    qualifies only in the stabilizers that do not use it (``IEEEST`` with ``MODE`` other
+    than 6, bus voltage derivative), where its output is multiplied by a zero switch.
+    Dead bands and rate limiters (which are limiters with memory), delays, averages,
+    samplers, selectors and shunt adjusters do not.
     """
     from andes.core import discrete as d
 
@@ -74,8 +75,7 @@ def residuals_reusable(ss) -> bool:
             elif isinstance(comp, d.Derivative):
                 if not (mdl.class_name == "IEEEST" and np.all(mdl.MODE.v != 6)):
                     return False
-            elif isinstance(comp, (d.Delay, d.Sampling, d.ShuntAdjust, d.RateLimiter,
-                                   d.DeadBand, d.Selector)) or not isinstance(comp, memoryless):
+            elif isinstance(comp, (d.DeadBand, d.RateLimiter)) or not isinstance(comp, memoryless):
                 return False
     return True
 
@@ -250,6 +250,7 @@ class GridCase:
         self._reuse_residuals = residuals_reusable(ss)
         #: a converged step whose end (:meth:`finish_step`) is still to be done
         self._unfinished = False
+        #: the step whose Jacobian refresh :meth:`finish_step` did ahead of it
         self._refreshed = 0
         #: (step size and residual scale, KLU numeric factorization) of ``TDS.Ac``
         self._factors = None
@@ -352,9 +353,9 @@ class GridCase:
             self.finish_step()
 
     def finish_step(self) -> None:
-        """End the last converged step: copy its state into the models and evaluate every
-        model there (the residuals the next step starts from), the observables, the switches due, and the Jacobians
-        when the next step is one that refreshes them.
+        """End the last converged step: copy its state into the models, evaluate every model
+        there (the residuals the next step starts from), the observables and the switches
+        due, and the Jacobians when the next step is one that refreshes them.
 
         Nothing of the step's state depends on it but anti-windup limiters' pegs, which
         ANDES applies with the evaluation (never to a rotor speed: :meth:`advance` does not
@@ -693,7 +694,6 @@ class GridCase:
         with _quiet():
             ss.j_update(models=ss.exist.pflow_tds)
         self._factors = None                # the stepping's matrix goes with the Jacobians
-        ss.TDS.solver.worker.factorize = True
         # input columns: P then Q of each EV bus, then P of each attack bus
         bus_uid = {int(b): i for i, b in enumerate(ss.Bus.idx.v)}
         rows = []
