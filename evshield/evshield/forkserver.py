@@ -327,9 +327,8 @@ def _import_all(names) -> None:
             importlib.import_module(name)
         except Exception:                       # noqa: BLE001 - a node imports what it needs
             pass
-    import gc
-    gc.collect()
-    gc.freeze()                                 # no copy-on-write of the preloaded objects
+    from evshield_base.rosnode import freeze_setup
+    freeze_setup()                              # no copy-on-write of the preloaded objects
 
 
 def _refusal(hooks) -> str:

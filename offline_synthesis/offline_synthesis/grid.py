@@ -250,8 +250,6 @@ class GridCase:
         self._reuse_residuals = residuals_reusable(ss)
         #: a converged step whose end (:meth:`finish_step`) is still to be done
         self._unfinished = False
-        #: the step whose Jacobian refresh :meth:`finish_step` did ahead of it
-        self._refreshed = 0
         #: (step size and residual scale, KLU numeric factorization) of ``TDS.Ac``
         self._factors = None
         # the frequencies may be read before that only if no limiter can peg a rotor speed
@@ -335,8 +333,6 @@ class GridCase:
             self.finish_step()
             h = min(self.step_s, t_end_s - dae.t)
             self._steps += 1
-            if self._steps % JACOBIAN_REFRESH_STEPS == 0 and self._refreshed != self._steps:
-                self._refresh_jacobian()
             for _ in range(7):
                 tds.h = h
                 dae.t += h
@@ -382,7 +378,6 @@ class GridCase:
             self._residuals_current = False
         if (self._steps + 1) % JACOBIAN_REFRESH_STEPS == 0:
             self._refresh_jacobian()        # the next step's, ahead of it
-            self._refreshed = self._steps + 1
 
     def _refresh_jacobian(self) -> None:
         """Evaluate the Jacobians at the present state; the next solve factorizes them.
