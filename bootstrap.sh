@@ -49,9 +49,11 @@ for pkg in "${PACKAGES[@]}"; do
     fi
 done
 
-# ANDES generates its model code into ~/.andes on first load (about 20 s): pay it here once.
+# ANDES generates its model code into ~/.andes on first load (about 20 s), and numba compiles
+# the models of the shipped cases into its cache beside it (about 60 s): pay both here once.
 "$VENV/bin/python" - <<'PY'
-from offline_synthesis.grid import GridCase
-GridCase().init()
-print("bootstrap: ANDES case loads; environment ready")
+from offline_synthesis.case_spec import PACKAGED
+from offline_synthesis.grid import DEFAULT_CASE, compile_models
+compile_models((*PACKAGED, DEFAULT_CASE.with_name("ieee39_static_exciters.xlsx")))
+print("bootstrap: ANDES cases load, their models compiled; environment ready")
 PY

@@ -16,6 +16,7 @@
   <exec_depend>python3-control-pip</exec_depend>
   <exec_depend>python3-cvxpy-pip</exec_depend>
   <exec_depend>python3-kvxopt-pip</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-slycot-pip</exec_depend>
   <exec_depend>python3-threadpoolctl-pip</exec_depend>
 

@@ -319,13 +319,21 @@ def _fork(hooks) -> int:
     return pid
 
 
-def _import_all(names) -> None:
+def _import_all(names, warm_up: bool = False) -> None:
     """Import ``names`` (a failure is left to the node that needs the module) and freeze what
-    is loaded."""
+    is loaded.  With ``warm_up`` also compile the New England models' functions
+    (:func:`offline_synthesis.grid.compile_models`, 0.4 s from numba's disk cache), which the
+    plant forked later would load again otherwise (0.8 s of its start-up)."""
     for name in names:
         try:
             importlib.import_module(name)
         except Exception:                       # noqa: BLE001 - a node imports what it needs
+            pass
+    if warm_up:
+        try:
+            from offline_synthesis.grid import compile_models
+            compile_models()
+        except Exception:                       # noqa: BLE001 - the plant compiles them itself
             pass
     from evshield_base.rosnode import freeze_setup
     freeze_setup()                              # no copy-on-write of the preloaded objects
@@ -383,7 +391,7 @@ def _serve() -> int:  # pragma: no cover - the server process (tests drive it th
         idle = idle_pending and served and not live and not refuse
         ready, _, _ = select.select([proto_in, wake_r], [], [], IDLE_S if idle else None)
         if not ready and idle:
-            _import_all(PRELOAD_IDLE)
+            _import_all(PRELOAD_IDLE, warm_up=True)
             refuse = _refusal(hooks)
             idle_pending = False
             continue

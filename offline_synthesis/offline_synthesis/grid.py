@@ -52,6 +52,54 @@ def _quiet():
     return contextlib.redirect_stdout(io.StringIO())
 
 
+def jit_available() -> bool:
+    """Whether numba is installed, so ANDES can compile its models' generated functions
+    (:class:`GridCase` ``jit``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("numba") is not None
+
+
+def _one_dispatcher_per_function() -> None:
+    """Make ANDES keep one numba dispatcher per generated function for the whole process.
+
+    ANDES reloads its generated code (``~/.andes/pycode``) for every System and wraps each
+    function in a new ``numba.jit`` dispatcher, which loads its machine code from numba's
+    disk cache again on first call: 0.8 s per System of New England.  The functions of
+    every reload have the same code, so the dispatcher of the first is kept, keyed by the
+    code object (which changes when ANDES generates the code again).  A process forked after
+    a System was initialized (:mod:`evshield.forkserver`) inherits the compiled functions.
+    """
+    from andes.core.model import model as andes_model
+
+    if getattr(andes_model.to_jit, "one_per_function", False):
+        return
+    to_jit, kept = andes_model.to_jit, {}
+
+    def one_per_function(func, parallel=False, cache=False, nopython=True):
+        if func is None:
+            return None
+        key = (func.__module__, func.__qualname__, func.__code__, parallel, cache, nopython)
+        if key not in kept:
+            kept[key] = to_jit(func, parallel=parallel, cache=cache, nopython=nopython)
+        return kept[key]
+
+    one_per_function.one_per_function = True
+    andes_model.to_jit = one_per_function
+
+
+def compile_models(cases=(None,)) -> None:
+    """Initialize each of ``cases`` (:func:`case_spec.resolve_case` values; None: New
+    England) once with ``jit``, so that numba has compiled their models' functions: into its
+    disk cache on the first call on a machine (30 s for New England), and into this
+    process's dispatchers, which every later :class:`GridCase` of the process (or of a
+    process forked from it) uses.  Nothing happens without numba."""
+    if not jit_available():
+        return
+    for case in cases:
+        GridCase(case, jit=True).init()
+
+
 def residuals_reusable(ss) -> bool:
     """Whether the models of ANDES system ``ss`` let a step start from the last step's
     residuals (:meth:`GridCase._start_residuals`): each discrete component of theirs must
@@ -124,6 +172,12 @@ class GridCase:
         Buses with an attack load; default: the case file's.
     step_s : float
         Integration step of :meth:`advance`, seconds.
+    jit : bool, optional
+        Compile the models' equations, Jacobians and services with numba (ANDES
+        ``runtime.numba``, cached on disk beside ANDES's generated code); default: when
+        numba is installed (:func:`jit_available`).  The same numbers to the bit (1,500
+        steps under attack 1, ``test_grid.py``) at 0.78 instead of 0.94-1.1 ms before the
+        frame and 1.5 instead of 1.9-2.2 ms per step; the first compilation takes 30 s.
     newton_tol : float
         Newton convergence tolerance of each step (largest increment, pu).
         ANDES's default 1e-4 costs 2.95 iterations per step here; 1e-3 costs
@@ -142,7 +196,8 @@ class GridCase:
     """
 
     def __init__(self, case_path=None, *, pss: bool | None = None, ev_buses=None,
-                 attack_buses=None, step_s: float = 0.01, newton_tol: float = 1e-3):
+                 attack_buses=None, step_s: float = 0.01, jit: bool | None = None,
+                 newton_tol: float = 1e-3):
         import andes
 
         quiet_andes_logging()
@@ -196,6 +251,13 @@ class GridCase:
         ss.TDS.config.chatter_iter = ss.TDS.config.max_iter + 1
         if not self.pss:
             ss.IEEEST.u.v[:] = [0] * ss.IEEEST.n
+        #: whether the models' functions are compiled with numba (``jit``)
+        self.jit = jit_available() if jit is None else bool(jit)
+        if self.jit:
+            if not jit_available():
+                raise CaseError("jit=True needs numba, which is not installed")
+            _one_dispatcher_per_function()
+        ss.runtime.numba = int(self.jit)
         with _quiet():
             ss.setup()
         self.system = ss

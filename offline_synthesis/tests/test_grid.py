@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from offline_synthesis.errors import CaseError, DimensionError
-from offline_synthesis.grid import ATTACK_BUSES, LOAD_BUSES, GridCase, count_evaluations
+from offline_synthesis.grid import (ATTACK_BUSES, LOAD_BUSES, GridCase, count_evaluations,
+                                    jit_available)
 from offline_synthesis.modes import electromechanical_modes, inter_area_mode
 from step_check import step_against_linear
 
@@ -300,6 +301,29 @@ def test_step_from_the_last_residuals_is_bit_identical(case, pss, events):
     assert np.array_equal(full, reused)
     assert np.abs(full[:, :10] - 60.0).max() > 0.02           # the run moved the machines
     assert started > (200 if case is None else 100), started
+
+
+@pytest.mark.skipif(not jit_available(), reason="numba is not installed")
+@pytest.mark.parametrize("case, pss", [(None, None), ("ieee39_static_exciters.xlsx", False)],
+                         ids=["new_england", "static_exciters"])
+def test_compiled_models_are_bit_identical(case, pss):
+    """The models' functions compiled with numba (jit) give every frequency, state and
+    algebraic variable of 300 steps under attack, with moving EV set-points, the same to the
+    bit as ANDES's numpy functions; the compiled functions are numba's (one dispatcher per
+    generated function, shared by every case of the process)."""
+    from numba.core.dispatcher import Dispatcher
+
+    from offline_synthesis.grid import DEFAULT_CASE
+
+    path = None if case is None else DEFAULT_CASE.parent / case
+    plain = GridCase(path, pss=pss, jit=False)
+    compiled = [GridCase(path, pss=pss, jit=True) for _ in range(2)]
+    jitted, _ = _step_trace(compiled[0], True, {})
+    assert isinstance(compiled[0].system.GENROU.calls.f, Dispatcher)
+    assert np.array_equal(_step_trace(plain, True, {})[0], jitted)
+    assert not isinstance(plain.system.GENROU.calls.f, Dispatcher)
+    assert np.array_equal(_step_trace(compiled[1], True, {})[0], jitted)
+    assert compiled[1].system.GENROU.calls.f is compiled[0].system.GENROU.calls.f
 
 
 def test_residual_reuse_refused_for_components_with_memory():
