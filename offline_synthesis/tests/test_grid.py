@@ -326,6 +326,38 @@ def test_compiled_models_are_bit_identical(case, pss):
     assert compiled[1].system.GENROU.calls.f is compiled[0].system.GENROU.calls.f
 
 
+def test_residual_collection_is_andes_own_to_the_bit():
+    """GridCase's collection of the models' residuals into dae.f and dae.g (one np.add.at
+    over every variable) gives ANDES's own loop's sums to the bit, mid-run under attack,
+    including a bus's several contributions; a broadcast value takes ANDES's loop."""
+    from andes.system import System
+
+    g = GridCase()
+    _step_trace(g, True, {})
+    ss = g.system
+    ss.TDS.fg_update(models=ss.exist.pflow_tds)
+    addr = ss._e_to_dae.addresses("g")
+    assert addr.size > np.unique(addr).size                  # sums of several models
+    ours = {}
+    for name in ("f", "g"):
+        ss.dae.__dict__[name][:] = 0.0
+        ss._e_to_dae(name)
+        ours[name] = ss.dae.__dict__[name].copy()
+        ss.dae.__dict__[name][:] = 0.0
+        System._e_to_dae(ss, name)
+        assert np.array_equal(ours[name], ss.dae.__dict__[name])
+    assert np.abs(ours["g"]).max() > 0
+    var = ss._adders["g"][0]
+    saved, var.e = var.e, np.float64(var.e[0])                 # a scalar: ANDES's loop
+    ss.dae.g[:] = 0.0
+    ss._e_to_dae("g")
+    broadcast = ss.dae.g.copy()
+    ss.dae.g[:] = 0.0
+    System._e_to_dae(ss, "g")
+    var.e = saved
+    assert np.array_equal(broadcast, ss.dae.g)
+
+
 def test_residual_reuse_refused_for_components_with_memory():
     """A model with a delay, a dead band or a sorted limiter that is switched on makes
     every step evaluate every model; the New England models qualify."""
