@@ -20,6 +20,7 @@ generators.  Reduction is ``100 (1 - mitigated / unmitigated)`` percent.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -319,48 +320,157 @@ class RunSeries:
         return self.ev_mw[:, idx] if self.ev_mw.size else np.zeros((0, len(idx)))
 
 
-def _stack(rows: list[np.ndarray], width: int) -> np.ndarray:
-    return np.vstack(rows) if rows else np.zeros((0, width))
-
-
 def load_series(bag_dir: str | Path) -> RunSeries:
     """Read the PMU frames, applied set-points and last run status of a bag (only those
     topics are decoded: the metrics and figures need no more).
 
-    Frames are de-duplicated by ``seq`` and sorted by sim time.  Works on a
-    killed (unrecovered) bag too, up to its damage.
+    Frames are de-duplicated by ``seq`` (the last one recorded wins) and sorted by sim
+    time; set-points are sorted by effect time (log order among equal times).  Works on
+    a killed (unrecovered) bag too, up to its damage.  Each topic is decoded in one
+    vectorized pass when its messages share one layout (:func:`_unpack_topic`).
     """
-    from rosbags.typesys import Stores, get_typestore
-
     from .recorder_core import iter_raw
 
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    wanted = {contract.PMU.name, contract.EV_APPLIED.name, contract.RUN_STATUS.name}
-    pmu: dict[int, tuple[int, np.ndarray]] = {}
-    gen_names: tuple[str, ...] = ()
-    ev, ev_names = [], ()
+    raw: dict[str, list[tuple[str, bytes]]] = {
+        t.name: [] for t in (contract.PMU, contract.EV_APPLIED, contract.RUN_STATUS)}
+    for topic, msgtype, _, data in iter_raw(bag_dir, set(raw)):
+        raw[topic].append((msgtype, data))
+    pmu, gen_names = _unpack_topic(raw[contract.PMU.name], contract.unpack_pmu,
+                                   contract.unpack_pmu_batch, ("position", "effort"))
+    ev, ev_names = _unpack_topic(raw[contract.EV_APPLIED.name], contract.unpack_plant_input,
+                                 contract.unpack_plant_input_batch,
+                                 ("position", "velocity", "effort"))
     status: dict = {}
-    for topic, msgtype, _, data in iter_raw(bag_dir, wanted):
-        msg = ts.deserialize_cdr(data, msgtype)
-        if topic == contract.PMU.name:
-            fr = contract.unpack_pmu(msg, names=not gen_names)
-            gen_names = gen_names or fr.names
-            pmu[fr.seq] = (fr.stamp_ns, fr.f_hz)
-        elif topic == contract.EV_APPLIED.name:
-            pi = contract.unpack_plant_input(msg, names=not ev_names)
-            ev_names = ev_names or pi.names
-            ev.append((int(pi.effect_ns.min()) if pi.effect_ns.size else 0, pi.values))
-        else:
-            _, message, level, counters = contract.unpack_status(msg)
-            status = dict(counters, state=message, level=level)
-    seqs = sorted(pmu, key=lambda s: pmu[s][0])
-    t = np.array([pmu[s][0] for s in seqs], dtype=float) / 1e9
-    f = _stack([pmu[s][1] for s in seqs], len(gen_names))
-    ev.sort(key=lambda e: e[0])
+    if raw[contract.RUN_STATUS.name]:                    # only the last one is reported
+        msgtype, data = raw[contract.RUN_STATUS.name][-1]
+        _, message, level, counters = contract.unpack_status(
+            _typestore().deserialize_cdr(data, msgtype))
+        status = dict(counters, state=message, level=level)
+    last = {s: i for i, s in enumerate(pmu.seq.tolist())}  # seq -> last index, in first-seen order
+    stamps = pmu.stamp_ns.tolist()
+    keep = sorted(last.values(), key=stamps.__getitem__)
+    ev_ns = (ev.effect_ns.min(axis=1) if ev.effect_ns.shape[1]  # earliest channel, ns
+             else np.zeros(len(ev.effect_ns), dtype=np.int64))
+    order = np.argsort(ev_ns, kind="stable")
     return RunSeries(
-        t_s=t, f_hz=f, gen_names=gen_names,
-        ev_t_s=np.array([e[0] for e in ev], dtype=float) / 1e9,
-        ev_mw=_stack([e[1] for e in ev], len(ev_names)), ev_names=ev_names, status=status)
+        t_s=pmu.stamp_ns[keep].astype(float) / 1e9, f_hz=pmu.f_hz[keep], gen_names=gen_names,
+        ev_t_s=ev_ns[order].astype(float) / 1e9, ev_mw=ev.values[order], ev_names=ev_names,
+        status=status)
+
+
+@functools.cache
+def _typestore():
+    """rosbags' ROS 2 Jazzy type store (one per process: it caches its generated decoders)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _unpack_topic(msgs: list[tuple[str, bytes]], unpack, unpack_batch, fields: tuple[str, ...]):
+    """``(batch, names)`` of a topic's ``(msgtype, cdr)`` messages: ``batch`` is what
+    ``unpack_batch`` (``contract.unpack_*_batch``) returns, fields with a leading (K,) axis;
+    ``names`` the first non-empty ``name`` list.
+
+    The messages are decoded at once (:func:`_joint_states`, then ``unpack_batch`` of
+    their ``fields``); when they do not share one layout or one is malformed, one by one
+    (:func:`_unpack_each`), which gives the same arrays or raises what is wrong.
+    """
+    from rosbags.serde import SerdeError
+    try:
+        stamp_ns, frame_ids, names, arrays = _joint_states(msgs)
+        return unpack_batch(stamp_ns, frame_ids, *(arrays[f] for f in fields)), names
+    except (_Irregular, SerdeError, ValueError, OverflowError):
+        return _unpack_each(msgs, unpack)
+
+
+def _unpack_each(msgs: list[tuple[str, bytes]], unpack):
+    """:func:`_unpack_topic` one message at a time: rosbags' ``deserialize_cdr``, ``unpack``,
+    and the per-message fields stacked (``msgs`` is not empty)."""
+    ts = _typestore()
+    rows = [unpack(ts.deserialize_cdr(data, msgtype)) for msgtype, data in msgs]
+    names = next((r.names for r in rows if r.names), ())
+    cols = {f.name: [getattr(r, f.name) for r in rows] for f in dataclasses.fields(rows[0])}
+    return type(rows[0])(**{k: np.vstack(c) if isinstance(c[0], np.ndarray) else np.array(c)
+                            for k, c in cols.items() if k != "names"}), names
+
+
+_JOINT_STATE = "sensor_msgs/msg/JointState"
+
+
+class _Irregular(Exception):
+    """Messages :func:`_joint_states` does not decode at once."""
+
+
+def _joint_states(msgs: list[tuple[str, bytes]]):
+    """Decode ``K`` CDR ``sensor_msgs/msg/JointState`` messages at once, as rosbags'
+    ``deserialize_cdr`` decodes each.
+
+    Little-endian CDR after the 4-byte encapsulation header: stamp (int32 sec, uint32
+    nanosec), ``frame_id``, ``name`` (strings: uint32 length with the NUL, then the bytes;
+    4-aligned), then ``position``, ``velocity``, ``effort`` (uint32 count, 4-aligned; float64
+    values, 8-aligned from the end of the header when there are any).  The offsets after
+    ``frame_id`` differ between messages; each field is read at its per-message offset with
+    one bytes slice per message.  Raises :class:`_Irregular` unless every message is such a
+    JointState with the first one's ``name`` bytes and the first one's number of values in
+    each array.
+
+    Returns
+    -------
+    stamp_ns : (K,) int64 ndarray   header stamps, ns
+    frame_ids : list of K str
+    names : tuple of str            the common ``name`` list
+    arrays : dict                   "position", "velocity", "effort": (K, n) float64 ndarrays
+    """
+    if not msgs:
+        return np.zeros(0, np.int64), [], (), dict.fromkeys(("position", "velocity", "effort"),
+                                                            np.zeros((0, 0)))
+    if any(t != _JOINT_STATE for t, _ in msgs):
+        raise _Irregular("not JointState")
+    datas = [bytes(d) for _, d in msgs]
+    size = np.array([len(d) for d in datas], dtype=np.int64)
+
+    def take(off, n: int) -> np.ndarray:
+        """(K, n) uint8: ``n`` bytes of each message from its offset ``off`` ((K,) or int)."""
+        off = np.broadcast_to(off, size.shape)
+        if np.any(off + n > size):
+            raise _Irregular("message too short")
+        return np.frombuffer(b"".join([d[o:o + n] for d, o in zip(datas, off.tolist())]),
+                             np.uint8).reshape(len(datas), n)
+
+    def u32(off) -> np.ndarray:
+        return take(off, 4).view("<u4")[:, 0].astype(np.int64)
+
+    head = take(0, 16)      # encapsulation (0, 1 = little-endian CDR), options, sec, nanosec, len
+    if np.any(head[:, :2] != (0, 1)):
+        raise _Irregular("not little-endian CDR")
+    names = tuple(_typestore().deserialize_cdr(datas[0], _JOINT_STATE).name)  # checks one in full
+    words = head.view("<i4")
+    stamp_ns = (words[:, 1].astype(np.int64) * contract.NS_PER_S
+                + words[:, 2].view("<u4").astype(np.int64))
+    n_id = words[:, 3].view("<u4").astype(np.int64)     # frame_id length with its NUL
+    if n_id.min() < 1 or take(15 + n_id, 1).any():
+        raise _Irregular("frame_id without its NUL")
+    frame_ids = [d[16:15 + n].decode() for d, n in zip(datas, n_id.tolist())]
+    off = (16 + n_id + 3) & -4                           # the name list (count, strings)
+    n_names = 4
+    for name in names:
+        n_names = ((n_names + 3) & -4) + 4 + len(name.encode()) + 1
+    block = take(off, n_names)
+    if np.any(block != block[0]):
+        raise _Irregular("names differ")
+    off = off + n_names
+    arrays = {}
+    for field in ("position", "velocity", "effort"):
+        off = (off + 3) & -4
+        count = u32(off)
+        n = int(count[0])
+        if np.any(count != n):
+            raise _Irregular(f"{field} sizes differ")
+        off = ((off + 7) & -8) + 4 if n else off + 4     # 8-aligned after the header
+        arrays[field] = take(off, 8 * n).view("<f8")
+        off = off + 8 * n
+    if np.any(off + 3 < size):
+        raise _Irregular("trailing bytes")               # rosbags refuses them too
+    return stamp_ns, frame_ids, names, arrays
 
 
 @dataclasses.dataclass

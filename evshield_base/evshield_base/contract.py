@@ -398,9 +398,14 @@ def stamp_to_ns(stamp) -> int:
 
 def _stamp_of(msg) -> int:
     """A received message's stamp, ns; sim time starts at 0, so a negative one is refused."""
-    t_ns = stamp_to_ns(msg.header.stamp)
-    if t_ns < 0:
-        raise ContractError(f"negative stamp {t_ns} ns")
+    return _checked_ns(stamp_to_ns(msg.header.stamp))
+
+
+def _checked_ns(t_ns):
+    """``t_ns`` (received stamps, ns: an int or an int64 ndarray) if none is negative."""
+    low = t_ns if isinstance(t_ns, int) else t_ns.min(initial=0)
+    if low < 0:
+        raise ContractError(f"negative stamp {low} ns")
     return t_ns
 
 
@@ -484,12 +489,39 @@ def pack_pmu(seq: int, stamp_ns: int, f_hz: np.ndarray, stat: np.ndarray | None,
 
 def unpack_pmu(msg, names: bool = True) -> PmuFrame:
     """Parse a PMU ``JointState`` into a :class:`PmuFrame` (arrays are copies)."""
-    f = _view(msg.position).copy()
-    st = _view(msg.effort)
+    return _pmu_frame(msg.header.frame_id, stamp_to_ns(msg.header.stamp), _view(msg.position),
+                      _view(msg.effort), tuple(msg.name) if names else ())
+
+
+def unpack_pmu_batch(stamp_ns: np.ndarray, frame_ids: Sequence[str], position: np.ndarray,
+                     effort: np.ndarray) -> PmuFrame:
+    """:func:`unpack_pmu` of ``K`` messages at once, from their fields (same checks; no names).
+
+    Parameters
+    ----------
+    stamp_ns : (K,) int64 ndarray         header stamps, ns
+    frame_ids : K str                     header frame_ids
+    position, effort : (K, g) ndarray     f_hz and STAT words
+
+    Returns
+    -------
+    PmuFrame whose fields have a leading K axis: seq (K,) int64, stamp_ns (K,) int64,
+    f_hz (K, g) float64 (a copy), stat (K, g) int64.
+    """
+    return _pmu_frame(frame_ids, np.asarray(stamp_ns), position, effort, ())
+
+
+def _pmu_frame(frame_id, t_ns, f, st, names) -> PmuFrame:
+    """:func:`unpack_pmu` of one message (a str ``frame_id``, int ``t_ns``, (g,) arrays)
+    or of K (K frame_ids, (K,) stamps, (K, g) arrays)."""
+    f = np.array(f, dtype=np.float64)
+    st = np.asarray(st)
     if st.shape != f.shape:
-        raise ContractError(f"PMU frame: {st.shape[0]} STAT words for {f.shape[0]} frequencies")
-    return PmuFrame(seq=_seq_of(msg.header.frame_id), stamp_ns=_stamp_of(msg),
-                    f_hz=f, stat=st.astype(np.int64), names=tuple(msg.name) if names else ())
+        raise ContractError(f"PMU frame: {st.shape[-1]} STAT words for {f.shape[-1]} frequencies")
+    seq = (_seq_of(frame_id) if isinstance(frame_id, str)
+           else np.array([_seq_of(x) for x in frame_id], dtype=np.int64))
+    return PmuFrame(seq=seq, stamp_ns=_checked_ns(t_ns), f_hz=f, stat=st.astype(np.int64),
+                    names=names)
 
 
 class FrameReject(enum.Enum):
@@ -682,30 +714,71 @@ def pack_plant_input(seq: int, frame_stamp_ns: int, values: np.ndarray, delay_s:
 
 
 def unpack_plant_input(msg, names: bool = True) -> PlantInput:
-    fid = _untagged(msg.header.frame_id)
+    seq, frame_ns = _plant_frame_of(msg.header.frame_id)
+    v = _view(msg.position).copy()
+    eff, until = _plant_times(stamp_to_ns(msg.header.stamp), v, _view(msg.velocity),
+                              _view(msg.effort))
+    return PlantInput(seq=seq, frame_stamp_ns=frame_ns, effect_ns=eff, values=v,
+                      names=tuple(msg.name) if names else (), until_ns=until)
+
+
+def unpack_plant_input_batch(stamp_ns: np.ndarray, frame_ids: Sequence[str], position: np.ndarray,
+                             velocity: np.ndarray, effort: np.ndarray) -> PlantInput:
+    """:func:`unpack_plant_input` of ``K`` messages at once, from their fields (same checks,
+    no names).
+
+    Parameters
+    ----------
+    stamp_ns : (K,) int64 ndarray     header stamps, ns
+    frame_ids : K str                 header frame_ids
+    position : (K, n) ndarray         values, MW / Mvar
+    velocity, effort : (K, n) or (K, 0) ndarray   effect offsets and validities, s
+
+    Returns
+    -------
+    PlantInput whose fields have a leading K axis: seq, frame_stamp_ns (K,) int64;
+    effect_ns, until_ns (K, n) int64; values (K, n) float64 (a copy).
+    """
+    frames = np.array([_plant_frame_of(f) for f in frame_ids], dtype=np.int64).reshape(-1, 2)
+    v = np.array(position, dtype=np.float64)
+    eff, until = _plant_times(np.asarray(stamp_ns)[:, None], v, np.asarray(velocity),
+                              np.asarray(effort))
+    return PlantInput(seq=frames[:, 0], frame_stamp_ns=frames[:, 1], effect_ns=eff, values=v,
+                      until_ns=until)
+
+
+def _plant_frame_of(frame_id: str) -> tuple[int, int]:
+    """``(seq, frame_stamp_ns)`` of a plant input's ``frame_id`` (``seq:frame_stamp_ns#tag``)."""
+    fid = _untagged(frame_id)
     try:
         seq_s, frame_s = fid.split(":")
-        seq, frame_ns = int(seq_s), int(frame_s)
+        return int(seq_s), int(frame_s)
     except ValueError:
         raise ContractError(f"plant input frame_id {fid!r} is not 'seq:frame_stamp_ns'") from None
-    v = _view(msg.position).copy()
-    off = _view(msg.velocity)
+
+
+def _plant_times(t_ns, v: np.ndarray, off: np.ndarray, valid: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Checked per-channel ``(effect_ns, until_ns)`` (int64, shape of ``v``) of plant inputs.
+
+    One message: ``t_ns`` its stamp (int, ns), ``v`` (n,) values, ``off`` (n,) or empty effect
+    offsets (s), ``valid`` (n,) or empty validities (s); K messages: (K, 1) stamps, (K, n) or
+    (K, 0) arrays.
+    """
     if off.size == 0:
         off = np.zeros_like(v)
     if off.shape != v.shape:
         raise ContractError(f"plant input: {off.size} offsets for {v.size} values")
     if off.size and not (np.all(np.isfinite(off)) and off.min() >= 0 and off.max() <= MAX_OFFSET_S):
         raise ContractError(f"plant input: effect offsets must be finite, in [0, {MAX_OFFSET_S:g}] s")
-    eff = _stamp_of(msg) + np.rint(off * NS_PER_S).astype(np.int64)
-    valid = _view(msg.effort)
+    eff = _checked_ns(t_ns) + np.rint(off * NS_PER_S).astype(np.int64)
     if valid.size == 0:
         until = np.full(v.shape, NEVER_NS, dtype=np.int64)
     elif valid.shape != v.shape or not np.all(np.isfinite(valid)):
         raise ContractError(f"plant input: {valid.size} validities for {v.size} values, or not finite")
     else:
         until = eff + np.rint(np.clip(valid, -MAX_OFFSET_S, MAX_OFFSET_S) * NS_PER_S).astype(np.int64)
-    return PlantInput(seq=seq, frame_stamp_ns=frame_ns, effect_ns=eff, values=v,
-                      names=tuple(msg.name) if names else (), until_ns=until)
+    return eff, until
 
 
 pack_ev_applied = pack_plant_input
