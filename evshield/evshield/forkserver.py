@@ -55,10 +55,12 @@ PRELOAD = ("numpy", "yaml", "rclpy", "rclpy.node", "rclpy.qos", "rclpy.executors
 
 #: Modules the server imports once it has served a run and all of that run's nodes have ended
 #: (for :data:`IDLE_S`): what the plant imports when it loads its case (ANDES, the grid model:
-#: 1.3 s of its start-up) and what the feedback attacks import.  Only a launcher that starts more
+#: 1.3 s of its start-up), what the feedback attacks import, and the OCPP library the CMS bridge
+#: builds its requests with (0.25 s of its start-up).  Only a launcher that starts more
 #: than one run (a study, a run with its unmitigated twin) gets them; importing them before the
 #: first run would hold every node of it back, and during a run would take CPU from it.
-PRELOAD_IDLE = ("andes", "offline_synthesis.grid", "scipy.signal", "scipy.optimize")
+PRELOAD_IDLE = ("andes", "offline_synthesis.grid", "scipy.signal", "scipy.optimize",
+                "ocpp.v21", "ocpp.messages", "ocpp.charge_point", "jsonschema")
 
 #: Seconds without a request or a live node after which the server imports :data:`PRELOAD_IDLE`.
 IDLE_S = 0.5
