@@ -180,7 +180,8 @@ class RunGraph:
                         ) -> None:
         """Fail if another run shares the domain: a single-writer topic has extra publishers."""
         for topic in single:
-            if topic in expected:
+            # the count is cheap; the endpoints' names (with their QoS) only for the message
+            if topic in expected and self.node.count_publishers(topic) > expected[topic][0]:
                 pubs, _ = self.endpoint_nodes(topic)
                 if len(pubs) > expected[topic][0]:
                     raise GraphTimeout(

@@ -154,3 +154,31 @@ def test_params_file_has_no_yaml_aliases(tmp_path):
     text = path.read_text()
     assert "&id" not in text and "*id" not in text
     assert text.count("- 2.0") == 2
+
+
+def test_a_second_writer_of_a_single_writer_topic_voids_the_run():
+    """check_exclusive: the PMU topic with more publishers than the run's own plant (another
+    run in the same ROS domain) fails the run, naming them; the names are asked for only then."""
+    from types import SimpleNamespace
+
+    from evshield.rungraph import GraphTimeout, RunGraph
+    from evshield_base import contract
+
+    asked = []
+
+    def info(topic):
+        asked.append(topic)
+        return [SimpleNamespace(node_name=n) for n in writers[topic]]
+
+    writers = {contract.PMU.name: ["grid_sim"], contract.EV_COMMAND.name: ["defender"]}
+    graph = RunGraph.__new__(RunGraph)
+    graph.node = SimpleNamespace(count_publishers=lambda t: len(writers[t]),
+                                 get_publishers_info_by_topic=info,
+                                 get_subscriptions_info_by_topic=lambda t: [])
+    expected = {contract.PMU.name: (1, 1), contract.EV_COMMAND.name: (1, 1)}
+    graph.check_exclusive(expected)
+    assert asked == []
+    writers[contract.PMU.name].append("grid_sim")           # another run's plant
+    with pytest.raises(GraphTimeout, match="shared with another run.*2 publishers"):
+        graph.check_exclusive(expected)
+    assert asked == [contract.PMU.name]
