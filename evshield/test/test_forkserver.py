@@ -13,15 +13,19 @@ import psutil
 import pytest
 
 from evshield import forkserver
+from offline_synthesis.grid import jit_available
 from evshield.launcher import NodeSpec, ProcessGroup
 
 NODE = textwrap.dedent("""
     import json, os, sys, time
     PRELOADED = "rclpy" in sys.modules          # before this module imported anything of its own
     SECOND_STAGE = "andes" in sys.modules
+    # the plant's models compiled by the second stage (GridCase jit): dispatchers the fork carries
+    COMPILED = len(getattr(getattr(sys.modules.get("andes.core.model.model"), "to_jit", None), "kept", {}))
     def main():
         with open(os.environ["FACTS"], "w") as fh:
-            json.dump({"preloaded": PRELOADED, "second_stage": SECOND_STAGE, "argv": sys.argv,
+            json.dump({"preloaded": PRELOADED, "second_stage": SECOND_STAGE, "compiled": COMPILED,
+                       "argv": sys.argv,
                        "cwd": os.getcwd(), "var": os.environ.get("FS_VAR"), "sid": os.getsid(0), "pid": os.getpid(),
                        "ppid": os.getppid(), "stdin": os.readlink("/proc/self/fd/0"),
                        "cmdline": open("/proc/self/cmdline").read().replace("\\0", " ")}, fh)
@@ -92,9 +96,10 @@ def test_the_server_imports_its_second_stage_between_runs(tmp_path, node_env):
         g = ProcessGroup([spec("n")], tmp_path / f"logs{run}", node_env)
         g.start()
         assert g["n"].started_by == "fork" and g["n"].wait(30) and g["n"].poll() == 3
-        seen.append(json.loads((tmp_path / "facts.json").read_text())["second_stage"])
+        facts = json.loads((tmp_path / "facts.json").read_text())
+        seen.append((facts["second_stage"], facts["compiled"] > 0))
         time.sleep(forkserver.IDLE_S + 3.0)       # idle: no request, no live node
-    assert seen == [False, True], seen
+    assert seen == [(False, False), (True, jit_available())], seen
 
 
 def test_a_command_line_the_server_cannot_fork_starts_from_scratch(tmp_path):

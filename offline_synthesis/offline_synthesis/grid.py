@@ -72,7 +72,7 @@ def _one_dispatcher_per_function() -> None:
     """
     from andes.core.model import model as andes_model
 
-    if getattr(andes_model.to_jit, "one_per_function", False):
+    if hasattr(andes_model.to_jit, "kept"):
         return
     to_jit, kept = andes_model.to_jit, {}
 
@@ -84,7 +84,7 @@ def _one_dispatcher_per_function() -> None:
             kept[key] = to_jit(func, parallel=parallel, cache=cache, nopython=nopython)
         return kept[key]
 
-    one_per_function.one_per_function = True
+    one_per_function.kept = kept        # the dispatchers, by generated function
     andes_model.to_jit = one_per_function
 
 
