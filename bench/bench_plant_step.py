@@ -3,22 +3,28 @@
 Usage:  .venv/bin/python bench/bench_plant_step.py [--frames 1500] [--repeats 3]
 
 The New England case (``GridCase``, the plant of ``grid_sim_node``) under the paper's
-attack 1 (4 x 200 MW from frame 500) with the EV set-points changed every frame, three ways
-in alternation, on one core, no graph:
+attack 1 (4 x 200 MW from frame 500) with the EV set-points changed every frame, five ways
+in alternation, on one core, no graph; each way adds one change to the one above it:
 
 * ``reference``: every step evaluates every model at its start and at its end, inside
-  ``advance`` (what 52f966b computed, bit for bit);
+  ``advance``, with ANDES's own collection of the residuals and its numpy functions (what
+  52f966b computed, bit for bit);
 * ``residuals reused``: a step starts from the residuals its start state already has, only
   the loads evaluated again (``GridCase._start_residuals``);
 * ``+ end deferred``: as the plant runs in the graph: ``advance(defer_finish=True)``, the
   frequencies read, then ``finish_step`` (the step's last evaluation of every model, the
   observables, switches and the periodic Jacobian refresh), which in lock-step runs while
-  the frame travels.
+  the frame travels;
+* ``+ one collection``: the models' residuals collected into the DAE with one ``np.add.at``
+  (``grid._ResidualCollector``) instead of ANDES's one per variable;
+* ``+ compiled``: the models' functions compiled with numba (``GridCase(jit=True)``; the
+  plant's default; the dispatchers are the process's, so only the first way of the first
+  repeat loads them).
 
 Prints ms per frame (median over the repeats) of the whole step and of its critical part
 (``advance`` up to the frequencies), the residual evaluations of every model per step, and
-whether the three runs' frequencies are the same to the bit.  The reference is measured in
-the same invocation.
+whether the runs' frequencies are the same to the bit.  The reference is measured in the
+same invocation.
 """
 
 from __future__ import annotations
@@ -30,15 +36,18 @@ import numpy as np
 
 from offline_synthesis.grid import GridCase, count_evaluations
 
-WAYS = ("reference", "residuals reused", "+ end deferred")
+WAYS = ("reference", "residuals reused", "+ end deferred", "+ one collection", "+ compiled")
 
 
 def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
     """(critical ms, total ms per frame, full evaluations per step, frequencies (frames, n_gen))."""
-    g = GridCase()
+    rank = WAYS.index(way)
+    g = GridCase(jit=rank >= 4)
+    if rank < 3:
+        del g.system._e_to_dae          # ANDES's own System._e_to_dae
     g.init()
-    g._reuse_residuals = way != "reference"
-    defer = way == "+ end deferred"
+    g._reuse_residuals = rank >= 1
+    defer = rank >= 2
     evals = count_evaluations(g)
     f = np.empty((frames, len(g.gen_names)))
     critical = total = 0.0
@@ -78,7 +87,7 @@ def main() -> int:
         crit, tot, ev = np.median(np.array(rows[w]), axis=0)
         print(f"{w:<18} {tot:8.3f} {crit:12.3f} {ev:22.2f}")
     same = all(np.array_equal(freqs[w], freqs["reference"]) for w in WAYS)
-    print(f"frequencies the same to the bit in all three: {'yes' if same else 'NO'}")
+    print(f"frequencies the same to the bit in all {len(WAYS)}: {'yes' if same else 'NO'}")
     return 0 if same else 1
 
 
