@@ -16,10 +16,10 @@
   <exec_depend>python3-control-pip</exec_depend>
   <exec_depend>python3-cvxpy-pip</exec_depend>
   <exec_depend>python3-kvxopt-pip</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-slycot-pip</exec_depend>
   <exec_depend>python3-threadpoolctl-pip</exec_depend>
 
+  <test_depend>python3-numba-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

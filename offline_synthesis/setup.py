@@ -13,7 +13,7 @@ setup(
     ],
     python_requires=">=3.12",
     install_requires=["setuptools", "numpy", "scipy", "cvxpy", "clarabel", "scs", "control",
-                      "slycot", "andes", "numba", "pyyaml", "threadpoolctl"],
+                      "slycot", "andes", "pyyaml", "threadpoolctl"],
     zip_safe=False,
     maintainer="EV-Shield team",
     maintainer_email="evshield@example.org",

@@ -32,7 +32,7 @@ THIRD_PARTY = {
     "psutil": "python3-psutil", "setproctitle": "python3-setproctitle",
     "kvxopt": "python3-kvxopt-pip",
     "cryptography": "python3-cryptography", "uvloop": "python3-uvloop",
-    "distributed": "python3-distributed-pip",
+    "distributed": "python3-distributed-pip", "numba": "python3-numba-pip",
 }
 #: Test helper modules (imported by name from a test folder's sys.path).
 TEST_HELPERS = {p.stem for d in ("test", "tests") for p in REPO.glob(f"*/{d}/*.py")}
