@@ -118,12 +118,12 @@ class _ResidualCollector:
         self.plans: dict = {}           # equation kind -> (adders list, addresses)
 
     def addresses(self, name: str) -> np.ndarray:
-        """The DAE addresses of the adding variables of ``name`` ('f' or 'g'), in order."""
+        """The DAE addresses of the adding variables of ``name`` ('f' or 'g'; it has some), in
+        order."""
         adders = self.ss._adders[name]
         plan = self.plans.get(name)
         if plan is None or plan[0] is not adders:
-            addr = (np.concatenate([np.asarray(v.a, dtype=np.intp).ravel() for v in adders])
-                    if adders else np.zeros(0, dtype=np.intp))
+            addr = np.concatenate([np.asarray(v.a, dtype=np.intp).ravel() for v in adders])
             plan = self.plans[name] = (adders, addr)
         return plan[1]
 
@@ -131,16 +131,17 @@ class _ResidualCollector:
         ss = self.ss
         for name in ((eq_name,) if isinstance(eq_name, str) else eq_name):
             out, adders = ss.dae.__dict__[name], ss._adders[name]
-            addr = self.addresses(name)
-            try:
-                values = np.concatenate([v.e for v in adders]) if adders else None
-            except ValueError:          # a 0-d value
-                values = None
-            if values is not None and values.size == addr.size:
-                np.add.at(out, addr, values)
-            else:
-                for var in adders:
-                    np.add.at(out, var.a, var.e)
+            if adders:
+                addr = self.addresses(name)
+                try:
+                    values = np.concatenate([v.e for v in adders])
+                except ValueError:      # a 0-d value
+                    values = None
+                if values is not None and values.size == addr.size:
+                    np.add.at(out, addr, values)
+                else:
+                    for var in adders:
+                        np.add.at(out, var.a, var.e)
             for var in ss._setters[name]:
                 np.put(out, var.a, var.e)
 
@@ -297,10 +298,11 @@ class GridCase:
         if not self.pss:
             ss.IEEEST.u.v[:] = [0] * ss.IEEEST.n
         #: whether the models' functions are compiled with numba (``jit``)
-        self.jit = jit_available() if jit is None else bool(jit)
+        available = jit_available()
+        self.jit = available if jit is None else bool(jit)
+        if self.jit and not available:
+            raise CaseError("jit=True needs numba, which is not installed")
         if self.jit:
-            if not jit_available():
-                raise CaseError("jit=True needs numba, which is not installed")
             _one_dispatcher_per_function()
         ss.runtime.numba = int(self.jit)
         with _quiet():
