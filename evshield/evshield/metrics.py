@@ -393,7 +393,7 @@ def _unpack_each(msgs: list[tuple[str, bytes]], unpack):
                             for k, c in cols.items() if k != "names"}), names
 
 
-_JOINT_STATE = "sensor_msgs/msg/JointState"
+_JOINT_STATE = contract.JOINT_STATE
 
 
 class _Irregular(Exception):

@@ -11,6 +11,11 @@ float64 vector*: ``name`` holds channel ids, ``position`` the values and
 ``velocity`` / ``effort`` one extra per-channel vector each (documented per
 topic below).  All times on the wire are simulation time (the grid's /clock).
 
+The ``pack_*`` functions of the ``JointState`` topics build a :class:`evshield_base.cdr.JointStateMsg`
+(the same fields, without rclpy's per-element checks) unless given a message to fill; the
+node helpers (:mod:`evshield_base.rosnode`) publish it as CDR bytes and hand subscribers
+decoded ones, and every ``unpack_*`` reads either kind.
+
 Frame identity
 --------------
 The grid publishes PMU frame ``seq`` (0, 1, 2, ...) at sim time
@@ -112,6 +117,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 from offline_synthesis.case_spec import NEW_ENGLAND
+
+from . import cdr
 
 # --------------------------------------------------------------------------
 # nodes
@@ -260,8 +267,11 @@ QOS_DIAGNOSTICS = QosSpec(
     "low-rate counters, like diagnostic_updater's /diagnostics: each one should arrive.")
 
 # Fixed names the message type classes are imported from (lazily).
+JOINT_STATE = "sensor_msgs/msg/JointState"
+"""The type of every frame, estimate, command and plant input (:mod:`evshield_base.cdr`)."""
+
 _MSG_TYPES = {
-    "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
+    JOINT_STATE: ("sensor_msgs.msg", "JointState"),
     "rosgraph_msgs/msg/Clock": ("rosgraph_msgs.msg", "Clock"),
     "std_msgs/msg/String": ("std_msgs.msg", "String"),
     "diagnostic_msgs/msg/DiagnosticStatus": ("diagnostic_msgs.msg", "DiagnosticStatus"),
@@ -477,7 +487,7 @@ def pack_pmu(seq: int, stamp_ns: int, f_hz: np.ndarray, stat: np.ndarray | None,
     if f_hz.shape != (len(names),):
         raise ContractError(f"PMU frame: {f_hz.shape[0] if f_hz.ndim else 0} values for {len(names)} generators")
     if msg is None:
-        msg = msg_class(PMU)()
+        msg = cdr.JointStateMsg()
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
@@ -591,7 +601,7 @@ def pack_state_estimate(seq: int, stamp_ns: int, x_hat: np.ndarray, names: Seque
     if x_hat.shape != (len(names),):
         raise ContractError(f"state estimate: {x_hat.size} values for {len(names)} names")
     if msg is None:
-        msg = msg_class(STATE_ESTIMATE)()
+        msg = cdr.JointStateMsg()
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
@@ -620,7 +630,7 @@ def pack_ev_command(seq: int, stamp_ns: int, u: np.ndarray, flags: np.ndarray | 
     if not np.all(np.isfinite(u)):
         raise ContractError("EV command contains NaN or inf")
     if msg is None:
-        msg = msg_class(EV_COMMAND)()
+        msg = cdr.JointStateMsg()
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
@@ -697,7 +707,7 @@ def pack_plant_input(seq: int, frame_stamp_ns: int, values: np.ndarray, delay_s:
         raise ContractError("negative delay")
     first_ns = int(delay_ns.min()) if delay_ns.size else 0
     if msg is None:
-        msg = msg_class(EV_APPLIED)()
+        msg = cdr.JointStateMsg()
     set_stamp(msg.header.stamp, frame_stamp_ns + first_ns)
     msg.header.frame_id = f"{int(seq)}:{int(frame_stamp_ns)}"
     msg.name = list(names)

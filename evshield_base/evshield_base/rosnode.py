@@ -100,15 +100,38 @@ MATCHED_PUBS_KEY = "matched_pubs "  # diagnostics key: "matched_pubs /evshield/p
 def publisher(node: Node, topic):
     """A publisher for a :class:`evshield_base.contract.Topic`: its type, name and QoS.
 
-    When the set of subscriptions it is matched with changes, the node's
-    ``diag_callback`` (if it has one) runs at once, so the launcher learns the
-    writer-side match counts (:func:`matched_counters`) without waiting a
-    diagnostics period.
+    A ``JointState`` topic's publisher (:class:`JointStatePublisher`) sends each message as
+    the CDR bytes of :func:`evshield_base.cdr.encode`.  When the set of subscriptions it is
+    matched with changes, the node's ``diag_callback`` (if it has one) runs at once, so the
+    launcher learns the writer-side match counts (:func:`matched_counters`) without waiting
+    a diagnostics period.
     """
     from . import contract as ct
 
-    return node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic),
-                                 event_callbacks=matched_events(node, "publisher"))
+    pub = node.create_publisher(ct.msg_class(topic), topic.name, ct.qos_profile(topic),
+                                event_callbacks=matched_events(node, "publisher"))
+    return JointStatePublisher(pub) if topic.msg_type == ct.JOINT_STATE else pub
+
+
+class JointStatePublisher:
+    """An rclpy publisher of ``JointState`` that publishes CDR bytes: a
+    :class:`evshield_base.cdr.JointStateMsg` (what the contract's ``pack_*`` build) or an
+    rclpy message, encoded by :func:`evshield_base.cdr.encode` (5 us, against 20-30 us for
+    rclpy's conversion of the message object), or bytes as they are.  Anything else is the
+    rclpy publisher's (``get_subscription_count``, ``topic_name``, ...)."""
+
+    __slots__ = ("pub",)
+
+    def __init__(self, pub):
+        self.pub = pub
+
+    def publish(self, msg) -> None:
+        from .cdr import encode
+
+        self.pub.publish(msg if isinstance(msg, bytes) else encode(msg))
+
+    def __getattr__(self, name: str):
+        return getattr(self.pub, name)
 
 
 def matched_counters(node: Node) -> dict[str, int]:
@@ -145,13 +168,15 @@ def node_counters(node: Node) -> dict[str, int]:
 def subscription(node: Node, topic, callback):
     """A subscription to a :class:`evshield_base.contract.Topic`: its type, name and QoS.
 
-    The message is taken as raw CDR bytes and deserialized here: a typed
+    The message is taken as raw CDR bytes and decoded here: a typed
     subscription deserializes inside the executor, where a message that does
     not decode raises out of ``spin`` and ends the node.  Here such a message
     is dropped, counted in ``node.undecodable_messages`` and logged (throttled);
-    ``callback`` gets only decoded messages.  Measured cost of taking raw bytes
-    and deserializing in Python instead: about 5 us per message (JointState,
-    EventsExecutor).
+    ``callback`` gets only decoded messages.  A ``JointState`` is decoded by
+    :func:`evshield_base.cdr.decode` into a :class:`evshield_base.cdr.JointStateMsg`
+    (8 us, against 25 us for rclpy's ``deserialize_message``; it refuses a string
+    without its NUL or not in UTF-8, which rclpy would pass on altered), any other
+    type by rclpy.
 
     Like :func:`publisher`, a change of its matched publishers runs the node's
     ``diag_callback`` at once (the reader side of :func:`matched_counters`).
@@ -159,15 +184,22 @@ def subscription(node: Node, topic, callback):
     from rclpy.serialization import deserialize_message
 
     from . import contract as ct
+    from .cdr import decode
 
     cls = ct.msg_class(topic)
+    if topic.msg_type == ct.JOINT_STATE:
+        def decoded(data: bytes):
+            return decode(data)
+    else:
+        def decoded(data: bytes):
+            return deserialize_message(data, cls)
     if not hasattr(node, UNDECODABLE_ATTR):
         setattr(node, UNDECODABLE_ATTR, 0)
 
     def take(data: bytes) -> None:
         try:
-            msg = deserialize_message(data, cls)
-        except Exception as exc:  # rclpy's RMWError, UnicodeDecodeError, ...: never out of spin
+            msg = decoded(data)
+        except Exception as exc:  # CdrError, rclpy's RMWError, UnicodeDecodeError, ...: never out of spin
             setattr(node, UNDECODABLE_ATTR, getattr(node, UNDECODABLE_ATTR, 0) + 1)
             node.get_logger().warning(
                 f"{topic.name}: undecodable message of {len(data)} bytes dropped "

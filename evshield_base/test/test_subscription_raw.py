@@ -14,6 +14,7 @@ from hypothesis import given, strategies as st
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_fuzz import FUZZ, cdr_bytes, joint_states, ros_context  # noqa: E402
 
+from evshield_base import cdr  # noqa: E402
 from evshield_base import contract as ct  # noqa: E402
 from evshield_base import rosnode as ru  # noqa: E402
 
@@ -35,8 +36,6 @@ def test_a_node_starts_with_no_undecodable_message(node):
 
 @pytest.mark.parametrize("kind", ["single", "events"])
 def test_garbage_on_the_wire_is_counted_and_the_next_message_still_arrives(node, kind):
-    from rclpy.serialization import serialize_message
-
     topic = ct.Topic(f"/evshield_test/raw_{kind}", ct.PMU.msg_type, ct.PMU.qos, "", "", "", "")
     got = []
     sub = ru.subscription(node, topic, got.append)
@@ -53,8 +52,8 @@ def test_garbage_on_the_wire_is_counted_and_the_next_message_still_arrives(node,
         good = ct.pack_pmu(7, 70_000_000, [60.0, 60.01], [0, 0], ["G1", "G2"])
         before = node.undecodable_messages
         pub.publish(b"\x00\x01\x00\x00\xff\xff\xff\x7fgarbage!")       # a raw publish: bad CDR
-        pub.publish(serialize_message(good)[:-9])                        # truncated
-        pub.publish(good)
+        pub.publish(cdr.encode(good)[:-9])                               # truncated
+        pub.publish(cdr.encode(good))
         while len(got) < 1 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)                         # must not raise
         assert [m.header.frame_id for m in got] == ["7"]

@@ -129,7 +129,6 @@ class GridSimNode(Node):
             ru.subscription(self, ct.DIAGNOSTICS, self.diagnostics_callback)
         self._recorded: dict[str, tuple[int, float]] = {}   # recorder -> (count, when), monotonic s
         self._clock_msg = ct.msg_class(ct.CLOCK)()
-        self._pmu_msg = ct.msg_class(ct.PMU)()
 
         self.state = "waiting"
         self.exit_code = 0
@@ -320,7 +319,7 @@ class GridSimNode(Node):
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
         ru.trace("grid_pmu_out", seq)       # before packing and publishing: a hop includes them
-        msg = ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names, self._pmu_msg)
+        msg = ct.pack_pmu(seq, t_ns, f_hz, stat, self.gen_names)
         if self.pmu_faults:
             out, on_time = self.pmu_faults.send(seq, msg)
             if not on_time and not self.core.withheld:
