@@ -24,6 +24,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from evshield_base import cdr
 from evshield_base import contract as ct
 from evshield_base import rosnode as ru
 from evshield_base.auth import Authenticator
@@ -195,12 +196,17 @@ class RecorderNode(Node):
             return message_callback
         # a control topic of a run with a key: a message with a wrong tag (a forger's) is kept
         # too, on '<topic>/forged', so readers of the contract topics see the genuine traffic
-        auth, cls = Authenticator(topic), ct.msg_class(ct.EV_COMMAND)
+        # (a message that does not decode cannot carry a valid tag either)
+        auth = Authenticator(topic)
         quarantine = topic + FORGED_SUFFIX
 
         def signed_callback(data: bytes) -> None:
             now = time.time_ns()
-            if auth.check(deserialize_message(data, cls)):
+            try:
+                genuine = auth.check(cdr.decode(data))
+            except cdr.CdrError:
+                genuine = False
+            if genuine:
                 write(topic, data, now)
                 return
             if quarantine not in self.writer.topics:

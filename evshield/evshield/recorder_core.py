@@ -40,6 +40,9 @@ from .msgdefs import message_definition
 
 METADATA_VERSION = 9
 ROS_DISTRO = "jazzy"
+_SAFE_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+"""libyaml's emitter when PyYAML has it (the same text, 3.4 against 15.9 ms for a run's
+``metadata.yaml``, which is rewritten at every flush)."""
 
 
 class BagError(RuntimeError):
@@ -126,7 +129,7 @@ def metadata_dict(files: list[str], topics: list[TopicRecord], start_ns: int,
 def write_metadata(bag_dir: Path, meta: dict) -> None:
     """Write ``metadata.yaml`` atomically (temporary file, then replace)."""
     tmp = bag_dir / "metadata.yaml.tmp"
-    tmp.write_text(yaml.safe_dump(meta, sort_keys=False), encoding="utf-8")
+    tmp.write_text(yaml.dump(meta, Dumper=_SAFE_DUMPER, sort_keys=False), encoding="utf-8")
     os.replace(tmp, bag_dir / "metadata.yaml")
 
 
