@@ -31,12 +31,13 @@ def new_key() -> str:
     return secrets.token_hex(32)
 
 
-def _digest(key: bytes, topic: str, msg, frame_id: str) -> str:
-    h = hmac.new(key, digestmod=hashlib.sha256)
-    h.update(topic.encode())
-    h.update(b"\0" + frame_id.encode() + b"\0")
-    h.update(msg.header.stamp.sec.to_bytes(8, "little", signed=True))
-    h.update(msg.header.stamp.nanosec.to_bytes(4, "little"))
+def _digest(keyed, msg, frame_id: str) -> str:
+    """The tag of ``msg`` with ``frame_id``; ``keyed`` is the HMAC with the key and the topic
+    name already taken in (copied here, so the key is not prepared again per message)."""
+    h = keyed.copy()
+    stamp = msg.header.stamp
+    h.update(b"\0" + frame_id.encode() + b"\0" + stamp.sec.to_bytes(8, "little", signed=True)
+             + stamp.nanosec.to_bytes(4, "little"))
     for field in (msg.position, msg.velocity, msg.effort):
         b = field.tobytes() if hasattr(field, "tobytes") else array.array("d", field).tobytes()
         h.update(len(b).to_bytes(4, "little") + b)
@@ -58,6 +59,7 @@ class Authenticator:
         key = os.environ.get(KEY_ENV, "") if key is None else key
         self.topic = topic
         self._key = bytes.fromhex(key) if key else b""
+        self._keyed = hmac.new(self._key, topic.encode(), hashlib.sha256) if key else None
         self.refused = 0
 
     @property
@@ -68,14 +70,14 @@ class Authenticator:
         """Append the tag to ``msg.header.frame_id`` (in place; a no-op without a key)."""
         if self._key:
             fid = msg.header.frame_id.split(TAG_SEP, 1)[0]
-            msg.header.frame_id = fid + TAG_SEP + _digest(self._key, self.topic, msg, fid)
+            msg.header.frame_id = fid + TAG_SEP + _digest(self._keyed, msg, fid)
 
     def check(self, msg) -> bool:
         """True if ``msg`` carries a valid tag (always True without a key); counts refusals."""
         if not self._key:
             return True
         fid, sep, tag = msg.header.frame_id.partition(TAG_SEP)
-        if sep and hmac.compare_digest(tag, _digest(self._key, self.topic, msg, fid)):
+        if sep and hmac.compare_digest(tag, _digest(self._keyed, msg, fid)):
             return True
         self.refused += 1
         return False
