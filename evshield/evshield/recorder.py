@@ -258,7 +258,8 @@ def main(args=None):
         node = RecorderNode()
         executor = make_executor()
         executor.add_node(node)
-        spin_and_drain(executor, node)
+        with ru.profiled(NODE_NAME):
+            spin_and_drain(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError, RuntimeError) as exc:

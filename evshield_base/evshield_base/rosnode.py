@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import Any, Callable
 
@@ -343,8 +344,9 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
         freeze_setup()
         executor = make_executor()
         executor.add_node(node)
-        spin_until_shutdown(executor, keep_going=None if keep_going is None else
-                            (lambda: keep_going(node)))
+        with profiled(prog):
+            spin_until_shutdown(executor, keep_going=None if keep_going is None else
+                                (lambda: keep_going(node)))
         if keep_going is not None:
             rc = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -380,6 +382,27 @@ def trace(tag: str, seq: int) -> None:
     """Record (monotonic time, tag, seq) when tracing is on; a no-op otherwise."""
     if _TRACE_DIR:
         _trace.append((_time.monotonic(), tag, seq))
+
+
+@contextlib.contextmanager
+def profiled(prog: str):
+    """Profile the block with cProfile when ``EVSHIELD_PROFILE=<dir>`` is set, into
+    ``<dir>/<prog>.prof`` (read it with ``pstats``); a no-op otherwise.  :func:`run` profiles
+    every node's spin, the recorder its own; the functions' own times are inflated by the
+    profiler, most for many small Python calls, so compare them with each other."""
+    out = _os.environ.get("EVSHIELD_PROFILE", "")
+    if not out:
+        yield
+        return
+    import cProfile
+
+    prof = cProfile.Profile()
+    prof.enable()
+    try:
+        yield
+    finally:
+        prof.disable()
+        prof.dump_stats(_os.path.join(out, f"{prog}.prof"))
 
 
 def _dump_trace(prog: str) -> None:
