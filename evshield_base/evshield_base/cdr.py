@@ -113,8 +113,8 @@ def _doubles(values) -> bytes:
 
 
 def encode(msg) -> bytes:
-    """CDR bytes of a ``JointState`` (a :class:`JointStateMsg` or rclpy's), as rclpy's
-    ``serialize_message`` writes them."""
+    """CDR bytes of a ``JointState`` (a :class:`JointStateMsg` or rclpy's): the fields rclpy's
+    ``serialize_message`` writes, where they write them, with zero padding."""
     stamp = msg.header.stamp
     fid = msg.header.frame_id.encode() + b"\0"
     parts = [_LE, _stamp_len(stamp.sec, stamp.nanosec, len(fid)), fid]

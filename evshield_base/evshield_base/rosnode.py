@@ -23,6 +23,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from . import cdr
+
 
 NODE_OPTIONS = dict(start_parameter_services=False)
 """Node options: no parameter services (no ros2cli here; each service would be one more
@@ -127,9 +129,7 @@ class JointStatePublisher:
         self.pub = pub
 
     def publish(self, msg) -> None:
-        from .cdr import encode
-
-        self.pub.publish(msg if isinstance(msg, bytes) else encode(msg))
+        self.pub.publish(msg if isinstance(msg, bytes) else cdr.encode(msg))
 
     def __getattr__(self, name: str):
         return getattr(self.pub, name)
@@ -185,15 +185,10 @@ def subscription(node: Node, topic, callback):
     from rclpy.serialization import deserialize_message
 
     from . import contract as ct
-    from .cdr import decode
 
     cls = ct.msg_class(topic)
-    if topic.msg_type == ct.JOINT_STATE:
-        def decoded(data: bytes):
-            return decode(data)
-    else:
-        def decoded(data: bytes):
-            return deserialize_message(data, cls)
+    decoded = (cdr.decode if topic.msg_type == ct.JOINT_STATE
+               else lambda data: deserialize_message(data, cls))
     if not hasattr(node, UNDECODABLE_ATTR):
         setattr(node, UNDECODABLE_ATTR, 0)
 
