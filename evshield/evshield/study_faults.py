@@ -299,7 +299,13 @@ def judge(row: Row, run_dir: Path, ref_max_hz: float | None, unmitigated_max_hz:
     if row.criterion.startswith("mitigated") and unmitigated_max_hz:
         ok = ok and max_hz < 0.5 * unmitigated_max_hz
     if kind == "kill" and node in ("defender", "cms_ocpp_bridge") and not restart_of(row):
-        ok = ok and safe_ms is not None and safe_ms <= (VALIDITY_S + RAMP_S) * 1e3 + 5 * period_s * 1e3
+        # judged from the first frame the node did not answer, not from injected_sim_s: the
+        # launcher kills on its own view of sim time, which lags on a loaded machine (it runs
+        # at normal priority beside the FIFO nodes), so the kill lands later in sim time, the
+        # more so the faster the graph runs (seen: 210 ms of sim after injected_sim_s)
+        lost_at = detected if detected is not None else t_inj
+        ok = ok and safe is not None and (
+            (safe - lost_at) * 1e3 <= (VALIDITY_S + RAMP_S) * 1e3 + 5 * period_s * 1e3)
     if kind == "kill" and node == "observer" and not restart_of(row):
         ok = ok and safe_ms is not None
     if restart_of(row) and ref_max_hz:
