@@ -15,7 +15,9 @@ linear plant) with one fault of ``faults.inject``.  From the run's bag and
   from the bag; whether the bag opens (after ``evshield bag recover`` for a
   killed recorder), and pass / fail against the row's criterion.
 
-Times are sim time; "after" = from the injection.
+Times are sim time; "after" = from the injection.  A killed defender's or CMS bridge's
+safe state is judged against validity + ramp from the first frame it did not answer (the
+launcher kills on its own, lagging view of sim time).
 """
 
 from __future__ import annotations
