@@ -393,9 +393,6 @@ def _unpack_each(msgs: list[tuple[str, bytes]], unpack):
                             for k, c in cols.items() if k != "names"}), names
 
 
-_JOINT_STATE = contract.JOINT_STATE
-
-
 class _Irregular(Exception):
     """Messages :func:`_joint_states` does not decode at once."""
 
@@ -423,7 +420,7 @@ def _joint_states(msgs: list[tuple[str, bytes]]):
     if not msgs:
         return np.zeros(0, np.int64), [], (), dict.fromkeys(("position", "velocity", "effort"),
                                                             np.zeros((0, 0)))
-    if any(t != _JOINT_STATE for t, _ in msgs):
+    if any(t != contract.JOINT_STATE for t, _ in msgs):
         raise _Irregular("not JointState")
     datas = [bytes(d) for _, d in msgs]
     size = np.array([len(d) for d in datas], dtype=np.int64)
@@ -442,7 +439,7 @@ def _joint_states(msgs: list[tuple[str, bytes]]):
     head = take(0, 16)      # encapsulation (0, 1 = little-endian CDR), options, sec, nanosec, len
     if np.any(head[:, :2] != (0, 1)):
         raise _Irregular("not little-endian CDR")
-    names = tuple(_typestore().deserialize_cdr(datas[0], _JOINT_STATE).name)  # checks one in full
+    names = tuple(_typestore().deserialize_cdr(datas[0], contract.JOINT_STATE).name)  # checks one in full
     words = head.view("<i4")
     stamp_ns = (words[:, 1].astype(np.int64) * contract.NS_PER_S
                 + words[:, 2].view("<u4").astype(np.int64))

@@ -138,6 +138,8 @@ def encode(msg) -> bytes:
 # -------------------------------------------------------------------------- decoding
 
 _known_blocks: list[tuple[str, bytes, tuple[str, ...]]] = []
+_READERS = {o: (struct.Struct(o + "I").unpack_from, struct.Struct(o + "iI").unpack_from)
+            for o in "<>"}      # per byte order: a uint32, the stamp
 
 
 def _string(data: bytes, pos: int, end: str, n_of) -> tuple[str, int]:
@@ -189,10 +191,10 @@ def decode(data: bytes) -> JointStateMsg:
         order = ">"
     else:
         raise CdrError(f"not a CDR encapsulation header: {data[:4].hex() or 'empty'}")
-    n_of = struct.Struct(order + "I").unpack_from
+    n_of, stamp_of = _READERS[order]
     if len(data) < 16:
         raise CdrError(f"{len(data)} bytes: too short for a JointState")
-    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+    sec, nanosec = stamp_of(data, 4)
     frame_id, pos = _string(data, 12, "frame_id", n_of)
     pos += -(pos - 4) % 4
     names, pos = _names(data, pos, order, n_of)
