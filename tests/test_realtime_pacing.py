@@ -1,7 +1,10 @@
 """Realtime mode: every frame, the first included, gets a whole frame period for its
 answers before the plant integrates past it.  The plant's frame timer used to run from the
 node's creation, so frame 1 followed frame 0 after whatever was left of a period (0.9 ms
-of 10 ms, measured): every realtime run missed the deadline of frame 0."""
+of 10 ms, measured): every realtime run missed the deadline of frame 0.  Resetting the running
+timer at the start was not enough: when it was due at that moment, the events executor had its
+call queued already and ran it at once (frame 1 0.9-1.5 ms after frame 0, in 3 of 6 runs); the
+timer is now created stopped and started at the run's start (10 of 10)."""
 
 from __future__ import annotations
 

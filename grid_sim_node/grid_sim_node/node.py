@@ -145,7 +145,11 @@ class GridSimNode(Node):
         clock = ru.steady_clock()
         poll = min(0.02, deadline_s / 5)
         self.create_timer(poll, self.poll_callback, clock=clock)
-        self._frame_timer = (self.create_timer(frame_period_s, self.realtime_callback, clock=clock)
+        # created stopped and started by start(): a running timer due when start() resets it
+        # has its call already queued in the events executor, which then fires at once (frame 1
+        # 0.9-1.5 ms after frame 0 in half the runs; a stopped timer cannot be due)
+        self._frame_timer = (self.create_timer(frame_period_s, self.realtime_callback, clock=clock,
+                                               autostart=False)
                              if self.realtime else None)
         self.create_timer(diag_period_s, self.diag_callback, clock=clock)
         self.get_logger().info(
@@ -266,7 +270,7 @@ class GridSimNode(Node):
         self.publish_status()
         self.get_logger().info("run started")
         if self._frame_timer is not None:
-            self._frame_timer.reset()       # frame 0 gets a whole period for its answers too
+            self._frame_timer.reset()       # starts it: frame 0 gets a whole period for its answers too
         self.publish_frame()
 
     def _maybe_advance(self) -> None:

@@ -64,8 +64,8 @@ class ObserverNode(Node):
         self._last_stamp_ns = 0
         clock = ru.steady_clock()
         # one-shot wake-up for a frame waiting on its input: armed only while a frame waits
-        self._wait_timer = self.create_timer(max(self.input_wait_s, 1e-3), self.poll_callback, clock=clock)
-        self._wait_timer.cancel()
+        self._wait_timer = self.create_timer(max(self.input_wait_s, 1e-3), self.poll_callback, clock=clock,
+                                             autostart=False)
         self.create_timer(diag_period_s, self.diag_callback, clock=clock)
         self.get_logger().info(f"observer: {mats.n_states} states, controller {g.controller!r}, "
                                f"gain file {gain_file}")
