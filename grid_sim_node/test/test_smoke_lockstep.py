@@ -59,8 +59,10 @@ def _start(pkg: str, params: dict, log_dir: Path) -> subprocess.Popen:
 
 
 def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float = 120.0,
-              extra: dict | None = None, watch_data: bool = True, total_mw: float = 800.0) -> dict:
-    """Run the five nodes once; return what the monitor saw."""
+              extra: dict | None = None, watch_data: bool = True, total_mw: float = 800.0,
+              log_dir: Path | None = None) -> dict:
+    """Run the five nodes once; return what the monitor saw.  Their model, gains and logs go
+    to ``log_dir`` (a new temporary folder by default)."""
     import synthetic
 
     os.environ.update({k: v for k, v in _env().items()
@@ -68,11 +70,14 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from evshield.launcher import ShmJanitor
     from evshield_base import contract as ct
 
     extra = extra or {}
-    tmp = Path(tempfile.mkdtemp(prefix="evshield_smoke_"))
+    tmp = log_dir or Path(tempfile.mkdtemp(prefix="evshield_smoke_"))
     model_path, gain_path = synthetic.write_files(tmp)
+    janitor = ShmJanitor(domain_id=DOMAIN)      # a node killed below leaves its Fast DDS files
+    janitor.snapshot()
     procs = {
         "grid_sim_node": _start("grid_sim_node", dict(
             plant=extra.get("plant", "linear"), linear_model_path=str(model_path), end_time_s=end_time_s,
@@ -191,14 +196,30 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
             try:
                 codes[k] = p.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                p.terminate()
-                codes[k] = p.wait(timeout=10)
+                # still running 10 s after SIGINT: SIGABRT makes faulthandler (the events
+                # executor enables it) write every thread's stack into the node's log
+                p.send_signal(signal.SIGABRT)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+                codes[k] = "hung after SIGINT"
         seen["codes"] = codes
         for s in subs:
             node.destroy_subscription(s)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+        janitor.clean()
     return seen
+
+
+def _exits(seen) -> str:
+    """The nodes that did not exit 0, each with the end of its log (a hung node's stacks)."""
+    logs = seen["logs"]
+    return "\n".join(f"{k}: {code}\n" + "".join((logs / f"{k}.log").read_text(errors="replace")
+                                                  .splitlines(keepends=True)[-40:])
+                     for k, code in seen["codes"].items() if code != 0)
 
 
 def _final_counters(seen) -> dict:
@@ -206,9 +227,9 @@ def _final_counters(seen) -> dict:
     return final[-1][3] if final else {}
 
 
-def test_five_nodes_lockstep_linear():
+def test_five_nodes_lockstep_linear(tmp_path):
     end_time_s = 3.0
-    seen = run_smoke(end_time_s=end_time_s, attack_s=1.0)
+    seen = run_smoke(end_time_s=end_time_s, attack_s=1.0, log_dir=tmp_path)
     n_frames = int(round(end_time_s / 0.01)) + 1
     assert seen["pmu"] == list(range(n_frames)), f"logs in {seen['logs']}"
     assert seen["cmd"] == list(range(n_frames))
@@ -217,19 +238,21 @@ def test_five_nodes_lockstep_linear():
     counters = _final_counters(seen)
     assert counters["missed_deadlines"] == "0"
     assert counters["late_inputs"] == "0"
-    assert all(code == 0 for code in seen["codes"].values()), seen["codes"]
+    assert not _exits(seen), _exits(seen)
     # the attack at 1 s pushes a deviation above 0.03 Hz and the defender engages
     assert not any(seen["engaged"][:100])
     assert any(seen["engaged"][100:])
 
 
-def test_injected_nan_frame_never_reaches_cms_or_plant():
-    seen = run_smoke(end_time_s=2.0, attack_s=0.5, extra={"grid_sim_node": {"inject_nan_seq": 120}})
+def test_injected_nan_frame_never_reaches_cms_or_plant(tmp_path):
+    seen = run_smoke(end_time_s=2.0, attack_s=0.5, extra={"grid_sim_node": {"inject_nan_seq": 120}},
+                     log_dir=tmp_path)
     assert seen["pmu"] == list(range(201)) and seen["applied"] == list(range(201))
     assert seen["cmd_finite"] and seen["applied_finite"]
     assert seen["hold"][120] and not seen["hold"][119] and not seen["hold"][121]
     assert _final_counters(seen)["missed_deadlines"] == "0"
     assert all(np.isfinite(seen["dev"][121:]))           # the plant never saw NaN
+    assert not _exits(seen), _exits(seen)
 
 
 if __name__ == "__main__":
