@@ -24,7 +24,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from evshield_base import cdr
 from evshield_base import contract as ct
 from evshield_base import rosnode as ru
 from evshield_base.auth import Authenticator
@@ -202,11 +201,7 @@ class RecorderNode(Node):
 
         def signed_callback(data: bytes) -> None:
             now = time.time_ns()
-            try:
-                genuine = auth.check(cdr.decode(data))
-            except cdr.CdrError:
-                genuine = False
-            if genuine:
+            if auth.check_cdr(data):
                 write(topic, data, now)
                 return
             if quarantine not in self.writer.topics:

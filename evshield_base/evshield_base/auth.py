@@ -21,6 +21,8 @@ import hmac
 import os
 import secrets
 
+from . import cdr
+
 KEY_ENV = "EVSHIELD_RUN_KEY"
 TAG_SEP = "#"
 _TAG_HEX = 32
@@ -81,6 +83,18 @@ class Authenticator:
             return True
         self.refused += 1
         return False
+
+    def check_cdr(self, data: bytes) -> bool:
+        """:meth:`check` of a ``JointState``'s CDR bytes (always True without a key, as
+        :meth:`check`); bytes that do not decode carry no valid tag: False, and counted."""
+        if not self._key:
+            return True
+        try:
+            msg = cdr.decode(data)
+        except cdr.CdrError:
+            self.refused += 1
+            return False
+        return self.check(msg)
 
 
 __all__ = ["Authenticator", "KEY_ENV", "TAG_SEP", "new_key"]

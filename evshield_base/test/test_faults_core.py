@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from evshield_base import cdr
 from evshield_base import contract as ct
 from evshield_base.auth import Authenticator, new_key
 from evshield_base.faults import (FaultSpecError, FrameFaults, SeqGate, expiry_factor, faults_from_param,
@@ -102,3 +103,18 @@ def test_hmac_tags_verify_only_with_the_run_key_and_the_same_content():
     assert checker.refused == 2
     off = Authenticator(ct.EV_COMMAND.name, "")
     assert not off.enabled and off.check(_cmd())                        # no key: nothing checked
+
+
+def test_tags_are_checked_on_cdr_bytes_and_bytes_that_do_not_decode_are_refused():
+    key = new_key()
+    msg = _cmd()
+    Authenticator(ct.EV_COMMAND.name, key).sign(msg)
+    data = cdr.encode(msg)
+    checker = Authenticator(ct.EV_COMMAND.name, key)
+    assert checker.check_cdr(data) and checker.refused == 0
+    wrong = cdr.decode(data)
+    wrong.position = np.full(4, 2.0)                                    # other values, same tag
+    for bad in (cdr.encode(wrong), data[:len(data) // 2], b"", b"\x00\x01\x00\x00" + b"\xff" * 40):
+        assert not checker.check_cdr(bad)
+    assert checker.refused == 4
+    assert Authenticator(ct.EV_COMMAND.name, "").check_cdr(b"")         # no key: nothing checked
