@@ -19,7 +19,10 @@ in alternation, on one core, no graph; each way adds one change to the one above
   (``grid._ResidualCollector``) instead of ANDES's one per variable;
 * ``+ compiled``: the models' functions compiled with numba (``GridCase(jit=True)``; the
   plant's default; the dispatchers are the process's, so only the first way of the first
-  repeat loads them).
+  repeat loads them);
+* ``+ one copy``: the DAE's values copied into the models' variables with one ``np.take``
+  into a buffer they view (``grid._VariableGather``) instead of ANDES's one fancy index per
+  variable (the ways above use ANDES's ``System.vars_to_models``).
 
 Prints ms per frame (median over the repeats) of the whole step and of its critical part
 (``advance`` up to the frequencies), the residual evaluations of every model per step, and
@@ -36,7 +39,8 @@ import numpy as np
 
 from offline_synthesis.grid import GridCase, count_evaluations
 
-WAYS = ("reference", "residuals reused", "+ end deferred", "+ one collection", "+ compiled")
+WAYS = ("reference", "residuals reused", "+ end deferred", "+ one collection", "+ compiled",
+        "+ one copy")
 
 
 def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
@@ -46,6 +50,8 @@ def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
     if rank < 3:
         del g.system._e_to_dae          # ANDES's own System._e_to_dae
     g.init()
+    if rank < 5:
+        g._vars_to_models = g.system.vars_to_models     # ANDES's own copy
     g._reuse_residuals = rank >= 1
     defer = rank >= 2
     evals = count_evaluations(g)

@@ -146,6 +146,60 @@ class _ResidualCollector:
                 np.put(out, var.a, var.e)
 
 
+class _VariableGather:
+    """ANDES's ``System.vars_to_models`` (copy the DAE's values into every variable whose value
+    array is not a view of the DAE) with one ``np.take`` per kind instead of one fancy index
+    per variable: 3 instead of 50 us per copy (New England: 66 algebraic and 3 state
+    variables, 922 values), about 1.9 copies per step.
+
+    The variables' value arrays (``var.v``) are made views of one buffer per kind, in
+    ANDES's order, holding their present values, and every model that owns one has its
+    cached input lists (the arrays its compiled functions are called with) refreshed; a copy
+    is then one ``np.take`` of the concatenated addresses into the buffer: the same values.
+    The plan is made again whenever ANDES rebuilds its lists of variables
+    (:meth:`andes.system.System.store_adder_setter`); where a kind's variables do not all hold a
+    1-D float array of their size, ANDES's own copy is used.  Made after the time-domain
+    initialization, which allocates the arrays.
+    """
+
+    def __init__(self, ss):
+        self.ss = ss
+        self.plans: dict = {}           # kind ('x', 'y') -> (getters list, addresses, buffer)
+
+    def _plan(self, code: str):
+        getters = self.ss._getters[code]
+        plan = self.plans.get(code)
+        if plan is not None and plan[0] is getters:
+            return plan
+        used = [v for v in getters if v.n > 0]
+        if not all(isinstance(v.v, np.ndarray) and v.v.shape == (v.n,) and v.v.dtype == float
+                   for v in used):
+            plan = self.plans[code] = (getters, None, None)
+            return plan
+        addr = (np.concatenate([np.asarray(v.a, dtype=np.intp).ravel() for v in used])
+                if used else np.zeros(0, dtype=np.intp))
+        buf = np.empty(addr.size)
+        owners, o = {}, 0
+        for var in used:
+            buf[o:o + var.n] = var.v
+            var.v = buf[o:o + var.n]
+            o += var.n
+            owners[id(var.owner)] = var.owner
+        for mdl in owners.values():
+            mdl.refresh_inputs()
+            mdl.refresh_inputs_arg()
+        plan = self.plans[code] = (getters, addr, buf)
+        return plan
+
+    def __call__(self) -> None:
+        plans = [(code, self._plan(code)) for code in ("y", "x")]
+        if any(plan[1] is None for _, plan in plans):
+            self.ss.vars_to_models()            # ANDES's own copy (it fills the views too)
+            return
+        for code, (_, addr, buf) in plans:
+            np.take(self.ss.dae.__dict__[code], addr, out=buf)
+
+
 def residuals_reusable(ss) -> bool:
     """Whether the models of ANDES system ``ss`` let a step start from the last step's
     residuals (:meth:`GridCase._start_residuals`): each discrete component of theirs must
@@ -365,6 +419,8 @@ class GridCase:
         # the frequencies may be read before that only if no limiter can peg a rotor speed
         pegged = {int(a) for item in ss.antiwindups for a in np.atleast_1d(item.state.a)}
         self._may_defer = not pegged & {int(a) for a in self._omega_addr}
+        self._vars_to_models = _VariableGather(ss)
+        self._vars_to_models()
         self._initialized = True
 
     def _require_init(self):
@@ -452,7 +508,7 @@ class GridCase:
                 h *= 0.5
                 dae.x[:] = tds.x0
                 dae.y[:] = tds.y0
-                ss.vars_to_models()
+                self._vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
         if not (defer_finish and self._may_defer):
@@ -474,7 +530,7 @@ class GridCase:
         self._unfinished = False
         ss = self.system
         tds, models = ss.TDS, ss.exist.pflow_tds
-        ss.vars_to_models()
+        self._vars_to_models()
         tds.niter -= 1              # as the Newton loop's own last evaluation sees it
         tds.fg_update(models=models)
         tds.niter += 1
@@ -641,7 +697,7 @@ class GridCase:
                 tds.converged = True
                 self._unfinished = True     # the models' copy and last evaluation: finish_step
                 break
-            ss.vars_to_models()
+            self._vars_to_models()
             tds.fg_update(models=models)
             tds.niter += 1
             if tds.niter > tds.config.max_iter or (mis > 1e6 and mis > 1e6 * tds.mis[0]):
@@ -682,7 +738,7 @@ class GridCase:
         ss.dae.x[:] = ss.TDS.x0
         ss.dae.y[:] = ss.TDS.y0
         ss.dae.f[:] = ss.TDS.f0
-        ss.vars_to_models()
+        self._vars_to_models()
 
     def _set_load_modes(self, low, v_pu=None) -> None:
         """Case loads with ``low`` set become impedances (at ``v_pu``, default the limit)."""
@@ -723,7 +779,7 @@ class GridCase:
         for i in idx:
             ss.set_status(model, i, 0)
         ss.switch_action(ss.exist.pflow_tds)
-        ss.vars_to_models()
+        self._vars_to_models()
         ss.TDS.custom_event = True
         self._residuals_current = False
 

@@ -326,6 +326,34 @@ def test_compiled_models_are_bit_identical(case, pss):
     assert compiled[1].system.GENROU.calls.f is compiled[0].system.GENROU.calls.f
 
 
+@pytest.mark.parametrize("case, pss, events", [
+    (None, None, {120: lambda g: g.trip_line(16, 17)}),
+    ("ieee39_static_exciters.xlsx", False, {}),
+], ids=["line_trip", "static_exciters_on_limits"])
+def test_variable_copy_is_andes_own_to_the_bit(monkeypatch, case, pss, events):
+    """GridCase's copy of the DAE's values into the models' variables (one np.take into a
+    buffer the variables' arrays view) gives every frequency, state and algebraic variable
+    of 300 steps under attack the same to the bit as ANDES's own copy, variable by
+    variable, with a line trip and in the static-exciter case on its limits; and the
+    variables do view its buffers."""
+    import offline_synthesis.grid as grid_mod
+    from offline_synthesis.grid import DEFAULT_CASE
+
+    path = None if case is None else DEFAULT_CASE.parent / case
+    ours = GridCase(path, pss=pss)
+    gathered, _ = _step_trace(ours, True, events)
+    plans = ours._vars_to_models.plans
+    assert set(plans) == {"x", "y"} and all(p[1] is not None for p in plans.values())
+    for code, (getters, addr, buf) in plans.items():
+        assert addr.size > 0 and all(v.v.base is buf for v in getters if v.n > 0), code
+    monkeypatch.setattr(grid_mod, "_VariableGather", lambda ss: ss.vars_to_models)
+    theirs = GridCase(path, pss=pss)
+    andes_own, _ = _step_trace(theirs, True, events)
+    assert not hasattr(theirs._vars_to_models, "plans")
+    assert np.array_equal(gathered, andes_own)
+    assert np.abs(andes_own[:, :10] - 60.0).max() > 0.02        # the run moved the machines
+
+
 def test_residual_collection_is_andes_own_to_the_bit():
     """GridCase's collection of the models' residuals into dae.f and dae.g (one np.add.at
     over every variable) gives ANDES's own loop's sums to the bit, mid-run under attack,
