@@ -22,7 +22,10 @@ in alternation, on one core, no graph; each way adds one change to the one above
   repeat loads them);
 * ``+ one copy``: the DAE's values copied into the models' variables with one ``np.take``
   into a buffer they view (``grid._VariableGather``) instead of ANDES's one fancy index per
-  variable (the ways above use ANDES's ``System.vars_to_models``).
+  variable (the ways above use ANDES's ``System.vars_to_models``);
+* ``+ fewer calls``: each evaluation calls only the models with something to do in each of
+  its passes (``grid._Evaluation``) instead of every model in every pass (the ways above
+  use ANDES's ``TDS.fg_update``).
 
 Prints ms per frame (median over the repeats) of the whole step and of its critical part
 (``advance`` up to the frequencies), the residual evaluations of every model per step, and
@@ -40,7 +43,7 @@ import numpy as np
 from offline_synthesis.grid import GridCase, count_evaluations
 
 WAYS = ("reference", "residuals reused", "+ end deferred", "+ one collection", "+ compiled",
-        "+ one copy")
+        "+ one copy", "+ fewer calls")
 
 
 def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
@@ -52,6 +55,8 @@ def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
     g.init()
     if rank < 5:
         g._vars_to_models = g.system.vars_to_models     # ANDES's own copy
+    if rank < 6:
+        del g.system.TDS.fg_update                      # ANDES's own evaluation
     g._reuse_residuals = rank >= 1
     defer = rank >= 2
     evals = count_evaluations(g)

@@ -200,6 +200,63 @@ class _VariableGather:
             np.take(self.ss.dae.__dict__[code], addr, out=buf)
 
 
+class _Evaluation:
+    """ANDES's ``TDS.fg_update`` (one evaluation of every model: variable services,
+    limiters, ``f``, equation-dependent limiters, ``g``, then the residuals into the DAE)
+    calling only the models that have something to do in each pass.
+
+    ANDES calls each pass's method on every model through ``System.call_models``, which also
+    builds a dictionary of their returns: on New England 5 passes over 13 models, of which
+    1, 7, 5, 2 and 11 have variable services, variable-checked limiters, differential
+    equations, equation-checked limiters and algebraic equations.  Which ones do is fixed
+    by each model's definition (its generated functions, numeric flags and discrete
+    components), so it is taken once per set of models; each model's own method is the
+    same call ANDES makes, in the same order.  Installed as the ``TDS`` object's
+    ``fg_update`` after the initialization (whose ``init=True`` evaluation, and the saving
+    of call statistics, take ANDES's own).
+    """
+
+    def __init__(self, tds):
+        self.tds = tds
+        self.plans: dict = {}           # id(models) -> (models, passes)
+
+    @staticmethod
+    def _passes(models) -> tuple[list, ...]:
+        def numeric(m, flag):
+            return getattr(m.flags, flag) is True or any(getattr(b.flags, flag) is True
+                                                          for b in m.blocks.values())
+        mdls = list(models.values())
+        return ([m for m in mdls if len(m.services_var)],
+                [m for m in mdls if any(d.has_check_var for d in m.discrete.values())],
+                [m for m in mdls if callable(m.calls.f) or numeric(m, "f_num")],
+                [m for m in mdls if any(d.has_check_eq for d in m.discrete.values())],
+                [m for m in mdls if callable(m.calls.g) or numeric(m, "g_num")])
+
+    def __call__(self, models, init=False) -> None:
+        tds = self.tds
+        ss = tds.system
+        if init or ss.runtime.save_stats:
+            return type(tds).fg_update(tds, models, init=init)
+        plan = self.plans.get(id(models))
+        if plan is None or plan[0] is not models:
+            plan = self.plans[id(models)] = (models, self._passes(models))
+        services, var_limiters, f_models, eq_limiters, g_models = plan[1]
+        dae = ss.dae
+        dae.clear_fg()
+        for m in services:
+            m.s_update_var()
+        niter, err = tds.niter, tds.mis[-1]
+        for m in var_limiters:
+            m.l_update_var(dae_t=dae.t, niter=niter, err=err)
+        for m in f_models:
+            m.f_update()
+        for m in eq_limiters:
+            m.l_check_eq(init=False, niter=niter)
+        for m in g_models:
+            m.g_update()
+        ss.fg_to_dae()
+
+
 def residuals_reusable(ss) -> bool:
     """Whether the models of ANDES system ``ss`` let a step start from the last step's
     residuals (:meth:`GridCase._start_residuals`): each discrete component of theirs must
@@ -421,6 +478,7 @@ class GridCase:
         self._may_defer = not pegged & {int(a) for a in self._omega_addr}
         self._vars_to_models = _VariableGather(ss)
         self._vars_to_models()
+        ss.TDS.fg_update = _Evaluation(ss.TDS)
         self._initialized = True
 
     def _require_init(self):

@@ -326,31 +326,39 @@ def test_compiled_models_are_bit_identical(case, pss):
     assert compiled[1].system.GENROU.calls.f is compiled[0].system.GENROU.calls.f
 
 
+ANDES_OWN = {"_VariableGather": lambda ss: ss.vars_to_models,      # what each part replaces
+             "_Evaluation": lambda tds: tds.fg_update}
+
+
+@pytest.mark.parametrize("part", list(ANDES_OWN))
 @pytest.mark.parametrize("case, pss, events", [
     (None, None, {120: lambda g: g.trip_line(16, 17)}),
     ("ieee39_static_exciters.xlsx", False, {}),
 ], ids=["line_trip", "static_exciters_on_limits"])
-def test_variable_copy_is_andes_own_to_the_bit(monkeypatch, case, pss, events):
+def test_copy_and_evaluation_are_andes_own_to_the_bit(monkeypatch, case, pss, events, part):
     """GridCase's copy of the DAE's values into the models' variables (one np.take into a
-    buffer the variables' arrays view) gives every frequency, state and algebraic variable
-    of 300 steps under attack the same to the bit as ANDES's own copy, variable by
-    variable, with a line trip and in the static-exciter case on its limits; and the
-    variables do view its buffers."""
+    buffer the variables' arrays view, ``_VariableGather``) and its evaluation of the models
+    (only those with something to do in each pass, ``_Evaluation``) each give every
+    frequency, state and algebraic variable of 300 steps under attack the same to the bit
+    as ANDES's own, with a line trip and in the static-exciter case on its limits; the
+    variables do view the copy's buffers, and the evaluation skipped models."""
     import offline_synthesis.grid as grid_mod
     from offline_synthesis.grid import DEFAULT_CASE
 
     path = None if case is None else DEFAULT_CASE.parent / case
     ours = GridCase(path, pss=pss)
-    gathered, _ = _step_trace(ours, True, events)
-    plans = ours._vars_to_models.plans
-    assert set(plans) == {"x", "y"} and all(p[1] is not None for p in plans.values())
-    for code, (getters, addr, buf) in plans.items():
-        assert addr.size > 0 and all(v.v.base is buf for v in getters if v.n > 0), code
-    monkeypatch.setattr(grid_mod, "_VariableGather", lambda ss: ss.vars_to_models)
-    theirs = GridCase(path, pss=pss)
-    andes_own, _ = _step_trace(theirs, True, events)
-    assert not hasattr(theirs._vars_to_models, "plans")
-    assert np.array_equal(gathered, andes_own)
+    trace, _ = _step_trace(ours, True, events)
+    if part == "_VariableGather":
+        plans = ours._vars_to_models.plans
+        assert set(plans) == {"x", "y"}
+        for code, (getters, addr, buf) in plans.items():
+            assert addr.size > 0 and all(v.v.base is buf for v in getters if v.n > 0), code
+    else:
+        (models, passes), = ours.system.TDS.fg_update.plans.values()
+        assert 0 < sum(map(len, passes)) < 5 * len(models)
+    monkeypatch.setattr(grid_mod, part, ANDES_OWN[part])
+    andes_own, _ = _step_trace(GridCase(path, pss=pss), True, events)
+    assert np.array_equal(trace, andes_own)
     assert np.abs(andes_own[:, :10] - 60.0).max() > 0.02        # the run moved the machines
 
 
