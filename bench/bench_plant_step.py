@@ -30,7 +30,9 @@ in alternation, on one core, no graph; each way adds one change to the one above
 Prints ms per frame (median over the repeats) of the whole step and of its critical part
 (``advance`` up to the frequencies), the residual evaluations of every model per step, and
 whether the runs' frequencies are the same to the bit.  The reference is measured in the
-same invocation.
+same invocation.  Then the last two ways' parts alone, mid-run under attack, ANDES's and
+GridCase's in alternating blocks (steadier than whole runs on a VM whose speed swings):
+one evaluation of the models and one copy of the variables, us.
 """
 
 from __future__ import annotations
@@ -77,6 +79,31 @@ def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
     return critical / frames * 1e3, total / frames * 1e3, evals[0] / frames, f
 
 
+def parts(blocks: int = 30) -> list[tuple[str, float, float]]:
+    """(part, ANDES's us, GridCase's us): medians over ``blocks`` alternating blocks."""
+    g = GridCase(jit=True)
+    g.init()
+    for k in range(200):
+        g.set_attack([200.0] * 4)
+        g.advance((k + 1) * 0.01)
+    ss = g.system
+    tds, models = ss.TDS, ss.exist.pflow_tds
+    pairs = [("evaluation of the models", lambda: type(tds).fg_update(tds, models),
+              lambda: tds.fg_update(models), 200),
+             ("copy of the variables", ss.vars_to_models, g._vars_to_models, 500)]
+    out = []
+    for name, theirs, ours, n in pairs:
+        times = ([], [])
+        for _ in range(blocks):
+            for fn, acc in zip((theirs, ours), times):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    fn()
+                acc.append((time.perf_counter() - t0) / n * 1e6)
+        out.append((name, float(np.median(times[0])), float(np.median(times[1]))))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=1500, help="frames per run (default 1500)")
@@ -99,6 +126,8 @@ def main() -> int:
         print(f"{w:<18} {tot:8.3f} {crit:12.3f} {ev:22.2f}")
     same = all(np.array_equal(freqs[w], freqs["reference"]) for w in WAYS)
     print(f"frequencies the same to the bit in all {len(WAYS)}: {'yes' if same else 'NO'}")
+    for name, theirs, ours in parts():
+        print(f"one {name}: ANDES {theirs:.1f} us, GridCase {ours:.1f} us")
     return 0 if same else 1
 
 
