@@ -70,14 +70,11 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from evshield.launcher import ShmJanitor
     from evshield_base import contract as ct
 
     extra = extra or {}
     tmp = log_dir or Path(tempfile.mkdtemp(prefix="evshield_smoke_"))
     model_path, gain_path = synthetic.write_files(tmp)
-    janitor = ShmJanitor(domain_id=DOMAIN)      # a node killed below leaves its Fast DDS files
-    janitor.snapshot()
     procs = {
         "grid_sim_node": _start("grid_sim_node", dict(
             plant=extra.get("plant", "linear"), linear_model_path=str(model_path), end_time_s=end_time_s,
@@ -210,7 +207,6 @@ def run_smoke(end_time_s: float = 3.0, attack_s: float = 1.0, timeout_s: float =
             node.destroy_subscription(s)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        janitor.clean()
     return seen
 
 
