@@ -56,7 +56,7 @@ def run(way: str, frames: int) -> tuple[float, float, float, np.ndarray]:
         del g.system._e_to_dae          # ANDES's own System._e_to_dae
     g.init()
     if rank < 5:
-        g._vars_to_models = g.system.vars_to_models     # ANDES's own copy
+        del g.system.vars_to_models                     # ANDES's own copy
     if rank < 6:
         del g.system.TDS.fg_update                      # ANDES's own evaluation
     g._reuse_residuals = rank >= 1
@@ -90,7 +90,7 @@ def parts(blocks: int = 30) -> list[tuple[str, float, float]]:
     tds, models = ss.TDS, ss.exist.pflow_tds
     pairs = [("evaluation of the models", lambda: type(tds).fg_update(tds, models),
               lambda: tds.fg_update(models), 200),
-             ("copy of the variables", ss.vars_to_models, g._vars_to_models, 500)]
+             ("copy of the variables", lambda: type(ss).vars_to_models(ss), ss.vars_to_models, 500)]
     out = []
     for name, theirs, ours, n in pairs:
         times = ([], [])

@@ -158,8 +158,8 @@ class _VariableGather:
     is then one ``np.take`` of the concatenated addresses into the buffer: the same values.
     The plan is made again whenever ANDES rebuilds its lists of variables
     (:meth:`andes.system.System.store_adder_setter`); where a kind's variables do not all hold a
-    1-D float array of their size, ANDES's own copy is used.  Made after the time-domain
-    initialization, which allocates the arrays.
+    1-D float array of their size, ANDES's own copy is used.  Installed as the system's
+    ``vars_to_models`` after the time-domain initialization, which allocates the arrays.
     """
 
     def __init__(self, ss):
@@ -194,7 +194,7 @@ class _VariableGather:
     def __call__(self) -> None:
         plans = [(code, self._plan(code)) for code in ("y", "x")]
         if any(plan[1] is None for _, plan in plans):
-            self.ss.vars_to_models()            # ANDES's own copy (it fills the views too)
+            type(self.ss).vars_to_models(self.ss)   # ANDES's own copy (it fills the views too)
             return
         for code, (_, addr, buf) in plans:
             np.take(self.ss.dae.__dict__[code], addr, out=buf)
@@ -476,8 +476,8 @@ class GridCase:
         # the frequencies may be read before that only if no limiter can peg a rotor speed
         pegged = {int(a) for item in ss.antiwindups for a in np.atleast_1d(item.state.a)}
         self._may_defer = not pegged & {int(a) for a in self._omega_addr}
-        self._vars_to_models = _VariableGather(ss)
-        self._vars_to_models()
+        ss.vars_to_models = _VariableGather(ss)
+        ss.vars_to_models()
         ss.TDS.fg_update = _Evaluation(ss.TDS)
         self._initialized = True
 
@@ -566,7 +566,7 @@ class GridCase:
                 h *= 0.5
                 dae.x[:] = tds.x0
                 dae.y[:] = tds.y0
-                self._vars_to_models()
+                ss.vars_to_models()
             else:
                 raise CaseError(f"integration failed at t = {float(dae.t):.4f} s")
         if not (defer_finish and self._may_defer):
@@ -588,7 +588,7 @@ class GridCase:
         self._unfinished = False
         ss = self.system
         tds, models = ss.TDS, ss.exist.pflow_tds
-        self._vars_to_models()
+        ss.vars_to_models()
         tds.niter -= 1              # as the Newton loop's own last evaluation sees it
         tds.fg_update(models=models)
         tds.niter += 1
@@ -755,7 +755,7 @@ class GridCase:
                 tds.converged = True
                 self._unfinished = True     # the models' copy and last evaluation: finish_step
                 break
-            self._vars_to_models()
+            ss.vars_to_models()
             tds.fg_update(models=models)
             tds.niter += 1
             if tds.niter > tds.config.max_iter or (mis > 1e6 and mis > 1e6 * tds.mis[0]):
@@ -796,7 +796,7 @@ class GridCase:
         ss.dae.x[:] = ss.TDS.x0
         ss.dae.y[:] = ss.TDS.y0
         ss.dae.f[:] = ss.TDS.f0
-        self._vars_to_models()
+        ss.vars_to_models()
 
     def _set_load_modes(self, low, v_pu=None) -> None:
         """Case loads with ``low`` set become impedances (at ``v_pu``, default the limit)."""
@@ -837,7 +837,7 @@ class GridCase:
         for i in idx:
             ss.set_status(model, i, 0)
         ss.switch_action(ss.exist.pflow_tds)
-        self._vars_to_models()
+        ss.vars_to_models()
         ss.TDS.custom_event = True
         self._residuals_current = False
 

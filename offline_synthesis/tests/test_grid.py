@@ -349,7 +349,7 @@ def test_copy_and_evaluation_are_andes_own_to_the_bit(monkeypatch, case, pss, ev
     ours = GridCase(path, pss=pss)
     trace, _ = _step_trace(ours, True, events)
     if part == "_VariableGather":
-        plans = ours._vars_to_models.plans
+        plans = ours.system.vars_to_models.plans
         assert set(plans) == {"x", "y"}
         for code, (getters, addr, buf) in plans.items():
             assert addr.size > 0 and all(v.v.base is buf for v in getters if v.n > 0), code
