@@ -426,8 +426,12 @@ def set_stamp(stamp, t_ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(t_ns), NS_PER_S)
 
 
-def _dvec(values: np.ndarray) -> array.array:
-    """float64 ndarray -> ``array.array('d')`` without a per-element Python loop."""
+def _dvec(values: np.ndarray, msg) -> np.ndarray | array.array:
+    """float64 values for a field of ``msg``: a copy of them as an ndarray for a
+    :class:`evshield_base.cdr.JointStateMsg`, an ``array.array('d')`` (made without a
+    per-element Python loop) for rclpy's message."""
+    if type(msg) is cdr.JointStateMsg:
+        return np.array(values, dtype=np.float64)
     out = array.array("d")
     out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
     return out
@@ -438,6 +442,14 @@ def _view(field) -> np.ndarray:
     if isinstance(field, array.array):
         return np.frombuffer(field, dtype=np.float64) if len(field) else np.empty(0)
     return np.asarray(field, dtype=np.float64)
+
+
+def _per_channel(x, shape: tuple[int]) -> np.ndarray:
+    """``x`` (a number or an array) as a float64 array of ``shape``: ``np.broadcast_to``'s
+    values, a number without its 5 us."""
+    if isinstance(x, (int, float)):
+        return np.full(shape, x, dtype=np.float64)
+    return np.broadcast_to(np.asarray(x, dtype=np.float64), shape)
 
 
 def _untagged(frame_id: str) -> str:
@@ -491,9 +503,9 @@ def pack_pmu(seq: int, stamp_ns: int, f_hz: np.ndarray, stat: np.ndarray | None,
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
-    msg.position = _dvec(f_hz)
-    msg.velocity = _dvec(f_hz - NOMINAL_FREQ_HZ)
-    msg.effort = _dvec(np.zeros(len(names)) if stat is None else np.asarray(stat, dtype=np.float64))
+    msg.position = _dvec(f_hz, msg)
+    msg.velocity = _dvec(f_hz - NOMINAL_FREQ_HZ, msg)
+    msg.effort = _dvec(np.zeros(len(names)) if stat is None else np.asarray(stat, dtype=np.float64), msg)
     return msg
 
 
@@ -554,16 +566,19 @@ def check_pmu(f_hz: np.ndarray, stat: np.ndarray, n_gen: int | None = None,
     """
     if (n_gen is not None and f_hz.shape != (n_gen,)) or f_hz.size == 0:
         return FrameReject.WRONG_SIZE
-    st = np.asarray(stat).astype(np.int64)
-    if np.any(st & STAT_DATA_ERROR_MASK):
-        return FrameReject.STAT_INVALID
-    if 2 * np.count_nonzero(st & STAT_SYNC_ERROR) > st.size:
-        return FrameReject.SYNC_ERROR
+    st = np.asarray(stat)
+    if st.any():                        # all-zero STAT words (the usual frame) pass both tests
+        st = st.astype(np.int64)
+        if np.any(st & STAT_DATA_ERROR_MASK):
+            return FrameReject.STAT_INVALID
+        if 2 * np.count_nonzero(st & STAT_SYNC_ERROR) > st.size:
+            return FrameReject.SYNC_ERROR
+    low, high = f_hz.min(), f_hz.max()
+    if low >= f_min_hz and high <= f_max_hz:
+        return None                     # in range, so finite (NaN compares false, inf is out)
     if not np.all(np.isfinite(f_hz)):
         return FrameReject.NOT_FINITE
-    if f_hz.min() < f_min_hz or f_hz.max() > f_max_hz:
-        return FrameReject.OUT_OF_RANGE
-    return None
+    return FrameReject.OUT_OF_RANGE
 
 
 def synced_mask(stat: np.ndarray) -> np.ndarray:
@@ -605,7 +620,7 @@ def pack_state_estimate(seq: int, stamp_ns: int, x_hat: np.ndarray, names: Seque
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
-    msg.position = _dvec(x_hat)
+    msg.position = _dvec(x_hat, msg)
     return msg
 
 
@@ -634,8 +649,8 @@ def pack_ev_command(seq: int, stamp_ns: int, u: np.ndarray, flags: np.ndarray | 
     set_stamp(msg.header.stamp, stamp_ns)
     msg.header.frame_id = str(int(seq))
     msg.name = list(names)
-    msg.position = _dvec(u)
-    msg.effort = _dvec(np.broadcast_to(np.asarray(flags, dtype=np.float64), u.shape))
+    msg.position = _dvec(u, msg)
+    msg.effort = _dvec(_per_channel(flags, u.shape), msg)
     return msg
 
 
@@ -700,26 +715,27 @@ def pack_plant_input(seq: int, frame_stamp_ns: int, values: np.ndarray, delay_s:
     values = np.asarray(values, dtype=np.float64)
     if values.shape != (len(names),):
         raise ContractError(f"plant input: {values.size} values for {len(names)} channels")
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise ContractError("plant input contains NaN or inf")
-    delay_ns = np.rint(np.broadcast_to(np.asarray(delay_s, dtype=np.float64), values.shape) * NS_PER_S)
-    if delay_ns.size and delay_ns.min() < 0:
+    delay_ns = np.rint(_per_channel(delay_s, values.shape) * NS_PER_S)
+    first_ns = delay_ns.min() if delay_ns.size else 0
+    if first_ns < 0:
         raise ContractError("negative delay")
-    first_ns = int(delay_ns.min()) if delay_ns.size else 0
+    first_ns = int(first_ns)
     if msg is None:
         msg = cdr.JointStateMsg()
     set_stamp(msg.header.stamp, frame_stamp_ns + first_ns)
     msg.header.frame_id = f"{int(seq)}:{int(frame_stamp_ns)}"
     msg.name = list(names)
-    msg.position = _dvec(values)
-    msg.velocity = _dvec((delay_ns - first_ns) / NS_PER_S)
+    msg.position = _dvec(values, msg)
+    msg.velocity = _dvec((delay_ns - first_ns) / NS_PER_S, msg)
     if validity_s is None:
         msg.effort = array.array("d")
     else:
-        valid = np.broadcast_to(np.asarray(validity_s, dtype=np.float64), values.shape)
-        if not np.all(np.isfinite(valid)):
+        valid = _per_channel(validity_s, values.shape)
+        if not np.isfinite(valid).all():
             raise ContractError("plant input validity contains NaN or inf")
-        msg.effort = _dvec(valid)
+        msg.effort = _dvec(valid, msg)
     return msg
 
 
@@ -779,15 +795,16 @@ def _plant_times(t_ns, v: np.ndarray, off: np.ndarray, valid: np.ndarray
         off = np.zeros_like(v)
     if off.shape != v.shape:
         raise ContractError(f"plant input: {off.size} offsets for {v.size} values")
-    if off.size and not (np.all(np.isfinite(off)) and off.min() >= 0 and off.max() <= MAX_OFFSET_S):
+    if off.size and not (off.min() >= 0 and off.max() <= MAX_OFFSET_S):   # false for NaN, inf
         raise ContractError(f"plant input: effect offsets must be finite, in [0, {MAX_OFFSET_S:g}] s")
     eff = _checked_ns(t_ns) + np.rint(off * NS_PER_S).astype(np.int64)
     if valid.size == 0:
         until = np.full(v.shape, NEVER_NS, dtype=np.int64)
-    elif valid.shape != v.shape or not np.all(np.isfinite(valid)):
+    elif valid.shape != v.shape or not np.isfinite(valid).all():
         raise ContractError(f"plant input: {valid.size} validities for {v.size} values, or not finite")
-    else:
-        until = eff + np.rint(np.clip(valid, -MAX_OFFSET_S, MAX_OFFSET_S) * NS_PER_S).astype(np.int64)
+    else:       # np.clip's values for finite ones, without its wrapper's 5 us
+        until = eff + np.rint(np.minimum(np.maximum(valid, -MAX_OFFSET_S), MAX_OFFSET_S)
+                              * NS_PER_S).astype(np.int64)
     return eff, until
 
 
