@@ -455,7 +455,7 @@ class CmsBridge:
         """
         c = self.config
         u = np.asarray(u, dtype=float)
-        if u.shape != (2 * c.n_ev,) or not np.all(np.isfinite(u)):
+        if u.shape != (2 * c.n_ev,) or not np.isfinite(u).all():
             self.counters.rejected += 1
             raise CmsError(f"command must be {2 * c.n_ev} finite values")
         self.counters.commands += 1
@@ -465,7 +465,7 @@ class CmsBridge:
                 u = u * (c.resource_cap_mw / total)
                 self.counters.capped += 1
         clipped = np.clip(u, -self._cap, self._cap)
-        if np.any(clipped != u):
+        if (clipped != u).any():
             self.counters.clipped += 1
             u = clipped
         return u

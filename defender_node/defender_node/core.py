@@ -232,7 +232,9 @@ class Defender:
             self.counters.bad_frames += 1
             self._est.pop(seq, None)
             return self._fallback(seq, stamp_ns)
-        dev = np.where(synced_mask(stat), f_hz - NOMINAL_FREQ_HZ, 0.0)   # unsynced left out
+        dev = f_hz - NOMINAL_FREQ_HZ
+        if np.asarray(stat).any():
+            dev = np.where(synced_mask(stat), dev, 0.0)                 # unsynced left out
         if self.disarm_reason:
             return self._disarmed(seq, stamp_ns)
         if seq in self._est:
@@ -252,13 +254,13 @@ class Defender:
         x = np.asarray(x_hat, dtype=float)
         if seq <= self._answered or self._newest_seq - seq > self.config.max_age_frames:
             self.counters.old_estimates += 1
-            if x.shape == (self.n_states,) and np.all(np.isfinite(x)):
+            if x.shape == (self.n_states,) and np.isfinite(x).all():
                 # too late to use, but the observer is alive: wait for its estimates again
                 # (else a defender that fell back once would answer alone for good)
                 self._est_at = self._pmu_seen
             return None
         pending = self._pmu.pop(seq, None)
-        if x.shape != (self.n_states,) or not np.all(np.isfinite(x)):
+        if x.shape != (self.n_states,) or not np.isfinite(x).all():
             self.counters.bad_estimates += 1
             if pending is not None:
                 return self._fallback(seq, pending[0])
@@ -321,7 +323,7 @@ class Defender:
 
     def _control(self, seq: int, stamp_ns: int, dev: np.ndarray, x: np.ndarray) -> Command:
         raw = self.K @ x
-        if not np.all(np.isfinite(raw)):        # a huge estimate overflowed: unusable
+        if not np.isfinite(raw).all():          # a huge estimate overflowed: unusable
             self.counters.bad_estimates += 1
             return self._fallback(seq, stamp_ns)
         self._bad_run = 0

@@ -449,6 +449,8 @@ def _per_channel(x, shape: tuple[int]) -> np.ndarray:
     values, a number without its 5 us."""
     if isinstance(x, (int, float)):
         return np.full(shape, x, dtype=np.float64)
+    if type(x) is np.ndarray and x.shape == shape and x.dtype == np.float64:
+        return x
     return np.broadcast_to(np.asarray(x, dtype=np.float64), shape)
 
 
@@ -642,7 +644,7 @@ def pack_ev_command(seq: int, stamp_ns: int, u: np.ndarray, flags: np.ndarray | 
     u = np.asarray(u, dtype=np.float64)
     if u.shape != (len(names),):
         raise ContractError(f"EV command: {u.size} values for {len(names)} channels")
-    if not np.all(np.isfinite(u)):
+    if not np.isfinite(u).all():
         raise ContractError("EV command contains NaN or inf")
     if msg is None:
         msg = cdr.JointStateMsg()

@@ -543,7 +543,7 @@ class GridSimCore:
         if inp.values.shape != (sched.n,) or inp.effect_ns.shape != (sched.n,):
             c.rejected_inputs += 1
             return False
-        if not np.all(np.isfinite(inp.values)):
+        if not np.isfinite(inp.values).all():
             c.rejected_inputs += 1
             return False
         if inp.seq > self.seq:

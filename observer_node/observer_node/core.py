@@ -152,7 +152,7 @@ class StateObserver:
     def on_command(self, seq: int, u: np.ndarray) -> bool:
         """Record the defender command answering frame ``seq`` (the input over [t_seq, t_seq+1])."""
         u = np.asarray(u, dtype=float)
-        if u.shape != (self.m.n_inputs,) or not np.all(np.isfinite(u)):
+        if u.shape != (self.m.n_inputs,) or not np.isfinite(u).all():
             self.counters.bad_inputs += 1
             return False
         self._inputs[seq] = u
@@ -241,12 +241,12 @@ class StateObserver:
             self._x_filt = x            # prediction only: no update from a bad frame
             return None
         innovation = (f_hz - NOMINAL_FREQ_HZ) - self.m.C @ x
-        synced = synced_mask(stat)
-        if not synced.all():            # unsynced generators are left out of the correction
+        synced = synced_mask(stat) if np.asarray(stat).any() else None   # None: all synced
+        if synced is not None and not synced.all():   # unsynced ones are left out of the correction
             c.unsynced_values += int(np.count_nonzero(~synced))
             innovation = np.where(synced, innovation, 0.0)
         x = x + self.m.M @ innovation
-        if not np.all(np.isfinite(x)):   # overflow of a diverging estimate: restart, never publish NaN
+        if not np.isfinite(x).all():     # overflow of a diverging estimate: restart, never publish NaN
             c.resets += 1
             self._x_filt = np.zeros(self.m.n_states)
             return None
