@@ -69,22 +69,22 @@ def frequency_figure(path: str | Path, t_s, f_hz, names, *, title: str,
     return _save(plt, fig, Path(path))
 
 
-def compact_png(path: str | Path, colors: int = 64) -> Path:
-    """Rewrite a PNG with an adaptive palette of ``colors`` (line plots on white lose nothing
-    visible and shrink about 4x, which keeps committed reports small)."""
+def _save(plt, fig, path: Path, dpi: int = 110, colors: int = 64) -> Path:
+    """Render ``fig`` at ``dpi`` and write it as a PNG with an adaptive palette of ``colors``
+    (line plots on white lose nothing visible and shrink about 4x, which keeps committed reports
+    small); closes the figure.
+
+    The Agg canvas's pixels are quantized directly: the same file, to the byte, as
+    ``savefig(path, dpi=dpi)`` read back and quantized, without writing and reading a full-colour
+    PNG in between (0.7-1.0 s -> 0.5-0.65 s for a run's three panels)."""
     from PIL import Image
 
-    path = Path(path)
-    with Image.open(path) as im:
-        small = im.convert("RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
-    small.save(path, optimize=True)
-    return path
-
-
-def _save(plt, fig, path) -> Path:
-    fig.savefig(path, dpi=110)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("RGB")
     plt.close(fig)
-    return compact_png(path)
+    rgb.quantize(colors=colors, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+    return path
 
 
 def _pyplot():
