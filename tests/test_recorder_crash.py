@@ -1,8 +1,11 @@
 """SIGKILL the recorder mid-run: after ``evshield bag recover`` every message up to ~1 s
-before the kill is readable with rosbags' AnyReader and with mcap + mcap_ros2."""
+before the kill is readable with rosbags' AnyReader and with mcap + mcap_ros2.  SIGINT /
+SIGTERM close the bag; a recorder stopped after the plant is gone keeps every frame and ends
+its drain as soon as no other publisher is left."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -33,7 +36,7 @@ def pmu_count(bag) -> int:
     return 0
 
 
-def plant_and_recorder(bag, linear_model):
+def plant_and_recorder(bag, linear_model, end_time_s=120.0):
     """The recorder and the plant alone, paced to the wall clock (100 frames/s)."""
     py = sys.executable
     return [
@@ -43,7 +46,7 @@ def plant_and_recorder(bag, linear_model):
                               "-p", "plant:=linear", "-p", f"linear_model_path:={linear_model}",
                               "-p", "realtime:=true", "-p", "expect_ev:=false",
                               "-p", "expect_attack:=false", "-p", "wait_for_start:=false",
-                              "-p", "min_subscribers:=1", "-p", "end_time_s:=120.0"]),
+                              "-p", "min_subscribers:=1", "-p", f"end_time_s:={end_time_s}"]),
     ]
 
 
@@ -77,6 +80,33 @@ def test_sigint_and_sigterm_close_the_bag(tmp_path, domain_id, linear_model, sig
         counts = {c.topic: c.msgcount for c in r.connections}
     assert counts[contract.PMU.name] >= 100 and counts[contract.CLOCK.name] >= 100
     assert not list(bag.glob("*.damaged"))
+    # the plant still publishes: the drain does not end on the 'alone' rule
+    assert not any("drain ended: alone" in line for line in rec.tail(5)), rec.tail()
+
+
+def test_a_recorder_stopped_after_the_plant_keeps_every_frame_and_ends_alone(
+        tmp_path, domain_id, linear_model):
+    bag = tmp_path / "bag"
+    janitor = ShmJanitor(domain_id=domain_id)
+    janitor.snapshot()
+    group = ProcessGroup(plant_and_recorder(bag, linear_model, end_time_s=2.0), tmp_path / "logs",
+                         ros_env(domain_id, subprocess_env()))
+    group.start()
+    try:
+        plant, rec = group["grid_sim"], group["recorder"]
+        assert plant.wait(60.0) and plant.poll() == 0, plant.tail()
+        rec.signal(signal.SIGINT)               # as the launcher does: the recorder last
+        assert rec.wait(10.0) and rec.poll() == 0, rec.tail()
+    finally:
+        group.shutdown()
+        janitor.clean()
+    sent = [int(m.group(1)) for line in plant.tail(30)
+            if (m := re.search(r"(\d+) frames in", line))]
+    assert sent, plant.tail(30)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+    assert counts[contract.PMU.name] == sent[-1]
+    assert any("drain ended: alone" in line for line in rec.tail(5)), rec.tail()
 
 
 def test_sigkill_loses_at_most_the_last_second(tmp_path, domain_id, linear_model):

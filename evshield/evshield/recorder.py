@@ -31,6 +31,7 @@ from evshield_base.rosnode import make_executor
 from rclpy.serialization import deserialize_message
 
 from .recorder_core import BagWriter, qos_profile_dict
+from .rungraph import LAUNCHER_NODE_NAME
 
 NODE_NAME = "evshield_recorder"
 SIGNED_TOPICS = (ct.EV_COMMAND.name, ct.EV_APPLIED.name, ct.ATTACK.name)
@@ -209,6 +210,13 @@ class RecorderNode(Node):
             write(quarantine, data, now)
         return signed_callback
 
+    def others_publishing(self) -> bool:
+        """Does a node other than this one and the launcher still publish on a recorded topic?
+        (The launcher outlives the recorder; it said stop before the nodes were stopped.)"""
+        return any(i.node_name not in (NODE_NAME, LAUNCHER_NODE_NAME)
+                   for topic, sub in self.subs.items() if sub is not None
+                   for i in self.get_publishers_info_by_topic(topic))
+
     def flush_callback(self):
         self.writer.flush()
 
@@ -217,10 +225,15 @@ class RecorderNode(Node):
 
 
 def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
-                   drain_max_s: float = 3.0) -> None:
+                   drain_max_s: float = 3.0, alone_quiet_s: float = 0.02) -> str:
     """Spin until SIGINT / SIGTERM, then keep taking what is still queued (until no message
     came for ``drain_quiet_s``, at most ``drain_max_s``), so a stopped recorder keeps every
-    message published before its stop."""
+    message published before its stop.  When no other node publishes on a recorded topic any
+    more (the launcher stops the recorder after every other node: their writes are in its
+    queues already), ``alone_quiet_s`` without a message is enough.
+
+    Returns how the drain ended: ``"alone"``, ``"quiet"``, ``"at most"`` (``drain_max_s``) or
+    ``"shutdown"`` (the context was shut down)."""
     import signal
 
     stop = []
@@ -232,10 +245,18 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
         count = lambda: sum(t.count for t in node.writer.topics.values())  # noqa: E731
         last, t_last = count(), time.monotonic()
         t0 = t_last
-        while rclpy.ok() and time.monotonic() - t_last < drain_quiet_s and time.monotonic() - t0 < drain_max_s:
-            executor.spin_once(timeout_sec=0.05)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=alone_quiet_s / 2)
+            now = time.monotonic()
             if count() != last:
-                last, t_last = count(), time.monotonic()
+                last, t_last = count(), now
+            elif now - t_last >= drain_quiet_s:
+                return "quiet"
+            elif now - t_last >= alone_quiet_s and not node.others_publishing():
+                return "alone"
+            if now - t0 >= drain_max_s:
+                return "at most"
+        return "shutdown"
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -254,7 +275,9 @@ def main(args=None):
         executor = make_executor()
         executor.add_node(node)
         with ru.profiled(NODE_NAME):
-            spin_and_drain(executor, node)
+            ended = spin_and_drain(executor, node)
+        node.get_logger().info(f"stopped; drain ended: {ended}, "
+                               f"{sum(t.count for t in node.writer.topics.values())} messages")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError, RuntimeError) as exc:

@@ -29,6 +29,10 @@ class GraphTimeout(RuntimeError):
     """The graph did not reach the expected endpoint counts in time."""
 
 
+LAUNCHER_NODE_NAME = "evshield_launcher"
+"""The launcher's own ROS node (run control, status and diagnostics of a run)."""
+
+
 class RunGraph:
     """Launcher-side participant of one run.
 
@@ -41,7 +45,7 @@ class RunGraph:
         Also subscribe to ``/clock`` (finer progress, one wake-up per frame).
     """
 
-    def __init__(self, domain_id: int, node_name: str = "evshield_launcher",
+    def __init__(self, domain_id: int, node_name: str = LAUNCHER_NODE_NAME,
                  follow_clock: bool = False):
         dds_env(domain_id, os.environ)
         import rclpy
