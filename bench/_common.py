@@ -22,7 +22,7 @@ for _p in PACKAGES:          # the benchmark reads bags with evshield itself
     if str(REPO / _p) not in sys.path:
         sys.path.append(str(REPO / _p))
 
-from evshield.launcher import PRIORITIES, STARTS  # noqa: E402 - after the path set-up above
+from evshield.launcher import PRIORITIES, STARTS, ros_env  # noqa: E402, F401 - after the path set-up above; ros_env is for the benches
 
 
 def env() -> dict:
@@ -147,3 +147,37 @@ def wakeup_latency_ms(n: int = 2000, period_s: float = 0.01, priority: int = 10)
                           str(priority)], capture_output=True, text=True, check=True).stdout
     probe = json.loads(out)
     return np.array(probe["late_ms"]), probe["got"]
+
+
+def fifo_or_normal(priority: int = 10) -> str:
+    """Put this process at ``SCHED_FIFO priority`` (as ``ros.priority: fifo`` runs the chain)
+    where permitted; returns the scheduling it got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (OSError, AttributeError):
+        return "normal"
+
+
+def spin_for(executor, seconds: float) -> None:
+    """Spin ``executor`` for ``seconds`` of wall time (both sides of new matches settle)."""
+    import time
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def spin_until_stopped(executor, limit_s: float) -> None:
+    """Spin ``executor`` until the process is told to stop (SIGINT / SIGTERM), at most ``limit_s``."""
+    import time
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    deadline = time.monotonic() + limit_s
+    try:
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass

@@ -31,7 +31,7 @@ import sys
 import time
 
 import numpy as np
-from _common import REPO, env
+from _common import REPO, env, fifo_or_normal, ros_env, spin_for, spin_until_stopped
 
 sys.path[:0] = [str(REPO / "evshield_base")]
 
@@ -39,14 +39,6 @@ ROLES = ("recorder", "observer", "defender", "cms", "attacker")
 DEFAULT_SETTINGS = ((0.6, 0.6, 0.0), (0.0, 0.0, 0.0), (0.6, 0.6, 0.05), (0.6, 0.6, 0.1))
 """(crit, finish, callback) ms: the ANDES step's split as ``bench_plant_step.py`` measured it
 (0.6 ms before the frame goes, 0.6 ms after), no plant work, and 50 / 100 us per callback."""
-
-
-def _fifo() -> str:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return "SCHED_FIFO 10"
-    except (OSError, AttributeError):
-        return "normal"
 
 
 def _work(ms: float) -> None:
@@ -77,13 +69,12 @@ def _messages() -> dict[str, bytes]:
 def role(which: str, frames: int, settings: list[tuple[float, float, float]]) -> None:
     """Run one process of the graph (a subprocess of :func:`main`)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
 
     from evshield_base import contract as ct
     from evshield_base import rosnode as ru
 
-    prio = _fifo() if which != "recorder" else "normal"
+    prio = fifo_or_normal() if which != "recorder" else "normal"
     rclpy.init()
     node = Node(f"bench_floor_{which}", **ru.NODE_OPTIONS)
     ex = ru.make_executor()
@@ -122,12 +113,7 @@ def role(which: str, frames: int, settings: list[tuple[float, float, float]]) ->
     elif which == "attacker":
         sub(ct.PMU, answer(ct.ATTACK))
     if which != "plant":
-        deadline = time.monotonic() + 1800.0
-        try:                                        # until the plant is done (SIGTERM)
-            while rclpy.ok() and time.monotonic() < deadline:
-                ex.spin_once(timeout_sec=0.1)
-        except ExternalShutdownException:
-            pass
+        spin_until_stopped(ex, 1800.0)  # until the plant is done (SIGTERM)
         return
     pmu, clock = ru.publisher(node, ct.PMU), ru.publisher(node, ct.CLOCK)
     answers = {"n": 0}
@@ -144,9 +130,7 @@ def role(which: str, frames: int, settings: list[tuple[float, float, float]]) ->
         ex.spin_once(timeout_sec=0.05)
         if time.monotonic() - t0 > 120:
             sys.exit("bench: the graph never matched")
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 1.0:              # every reader's side of the matches settles
-        ex.spin_once(timeout_sec=0.05)
+    spin_for(ex, 1.0)  # every reader's side of the matches settles
     data = msgs[ct.PMU.name]
     for crit_ms, finish_ms, callback_ms in settings:
         graph, frame = np.empty(frames), np.empty(frames)
@@ -201,9 +185,7 @@ def main() -> int:
         os._exit(0)                                 # no teardown: the events executor's can spin
     if a.frames < 10:
         sys.exit("bench: --frames must be at least 10")
-    e = env()
-    e.update(ROS_DOMAIN_ID=str(a.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    e.pop("ROS_LOCALHOST_ONLY", None)
+    e = ros_env(a.domain_id, env())               # localhost only, the run's Fast DDS profile
     print(f"{a.frames} lock-step frames per setting; ms: {'crit':>6} {'finish':>6} {'callback':>8}  "
           f"{'priority':<13} {'graph p50':>9} {'p99':>6} {'frame p50':>9} {'p99':>6} {'wall/work':>9}")
     me = [sys.executable, __file__, "--frames", str(a.frames), "--settings",

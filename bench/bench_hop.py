@@ -20,25 +20,16 @@ in their own ROS domain with localhost-only discovery, on the contract's QoS.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
 
 import numpy as np
-from _common import REPO, env
+from _common import REPO, env, fifo_or_normal, ros_env, spin_for, spin_until_stopped
 
 sys.path[:0] = [str(REPO / "evshield_base")]
 
 VARIANTS = ("plain", "helpers")
-
-
-def _fifo() -> str:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return "SCHED_FIFO 10"
-    except (OSError, AttributeError):
-        return "normal"
 
 
 def _endpoints(node, variant: str, sub_topic, pub_topic, callback):
@@ -55,13 +46,12 @@ def _endpoints(node, variant: str, sub_topic, pub_topic, callback):
 def role(which: str, variant: str, frames: int) -> None:
     """Run the pinger or the echo (a subprocess of :func:`main`)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
 
     from evshield_base import contract as ct
     from evshield_base import rosnode as ru
 
-    prio = _fifo()
+    prio = fifo_or_normal()
     rclpy.init()
     node = Node(f"bench_hop_{which}", **ru.NODE_OPTIONS)
     ex = ru.make_executor()
@@ -79,12 +69,7 @@ def role(which: str, variant: str, frames: int) -> None:
             pub.publish(ct.pack_state_estimate(f.seq, f.stamp_ns, x, states, out))
 
         pub, _ = _endpoints(node, variant, ct.PMU, ct.STATE_ESTIMATE, answer)
-        deadline = time.monotonic() + 120.0
-        try:                                        # until the pinger is done (SIGTERM)
-            while rclpy.ok() and time.monotonic() < deadline:
-                ex.spin_once(timeout_sec=0.1)
-        except ExternalShutdownException:
-            pass
+        spin_until_stopped(ex, 120.0)  # until the pinger is done (SIGTERM)
         return
     rtt, state = [], {"k": 0, "t": 0.0}
     frame, f_hz = ct.msg_class(ct.PMU)(), np.full(len(gens), 60.0)
@@ -105,9 +90,7 @@ def role(which: str, variant: str, frames: int) -> None:
         ex.spin_once(timeout_sec=0.05)
         if time.monotonic() - t0 > 60:
             sys.exit("bench: the echo process never matched")
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 1.0:              # both sides' matching settles
-        ex.spin_once(timeout_sec=0.05)
+    spin_for(ex, 1.0)  # both sides' matching settles
     send()
     while state["k"] < frames:
         ex.spin_once(timeout_sec=0.1)
@@ -128,9 +111,7 @@ def main() -> int:
         return 0
     if a.frames < 10:
         sys.exit("bench: --frames must be at least 10")
-    e = env()
-    e.update(ROS_DOMAIN_ID=str(a.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    e.pop("ROS_LOCALHOST_ONLY", None)
+    e = ros_env(a.domain_id, env())               # localhost only, the run's Fast DDS profile
     print(f"{a.frames} round trips; ms: {'variant':<8} {'priority':<14} {'RTT p50':>8} "
           f"{'RTT p99':>8} {'one hop':>8}")
     for variant in VARIANTS:
