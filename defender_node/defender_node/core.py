@@ -48,7 +48,7 @@ import enum
 import numpy as np
 
 from evshield_base.contract import (CMD_ENGAGED, CMD_HOLD, CMD_RAMP, CMD_SATURATED, F_MAX_HZ, F_MIN_HZ,
-                               NOMINAL_FREQ_HZ, FrameReject, check_pmu, synced_mask)
+                               NOMINAL_FREQ_HZ, FrameReject, check_pmu, without_unsynced)
 
 
 class DefenderError(ValueError):
@@ -232,9 +232,7 @@ class Defender:
             self.counters.bad_frames += 1
             self._est.pop(seq, None)
             return self._fallback(seq, stamp_ns)
-        dev = f_hz - NOMINAL_FREQ_HZ
-        if np.asarray(stat).any():
-            dev = np.where(synced_mask(stat), dev, 0.0)                 # unsynced left out
+        dev, _ = without_unsynced(f_hz - NOMINAL_FREQ_HZ, stat)         # unsynced left out
         if self.disarm_reason:
             return self._disarmed(seq, stamp_ns)
         if seq in self._est:

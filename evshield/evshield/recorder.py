@@ -242,14 +242,13 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
     try:
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
-        count = lambda: sum(t.count for t in node.writer.topics.values())  # noqa: E731
-        last, t_last = count(), time.monotonic()
+        last, t_last = node.writer.message_count, time.monotonic()
         t0 = t_last
         while rclpy.ok():
             executor.spin_once(timeout_sec=alone_quiet_s / 2)
             now = time.monotonic()
-            if count() != last:
-                last, t_last = count(), now
+            if node.writer.message_count != last:
+                last, t_last = node.writer.message_count, now
             elif now - t_last >= drain_quiet_s:
                 return "quiet"
             elif now - t_last >= alone_quiet_s and not node.others_publishing():
@@ -277,7 +276,7 @@ def main(args=None):
         with ru.profiled(NODE_NAME):
             ended = spin_and_drain(executor, node)
         node.get_logger().info(f"stopped; drain ended: {ended}, "
-                               f"{sum(t.count for t in node.writer.topics.values())} messages")
+                               f"{node.writer.message_count} messages")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError, RuntimeError) as exc:

@@ -242,6 +242,11 @@ class BagWriter:
             return True
         return False
 
+    @property
+    def message_count(self) -> int:
+        """Messages written so far, over every topic."""
+        return sum(t.count for t in self.topics.values())
+
     def flush(self) -> None:
         """Close the current chunk, write it to the file and rewrite ``metadata.yaml``."""
         if self.closed:

@@ -588,6 +588,17 @@ def synced_mask(stat: np.ndarray) -> np.ndarray:
     return (np.asarray(stat).astype(np.int64) & STAT_SYNC_ERROR) == 0
 
 
+def without_unsynced(values: np.ndarray, stat: np.ndarray) -> tuple[np.ndarray, int]:
+    """``values`` (g,) with the unsynced generators' entries (:func:`synced_mask`) set to 0, and
+    how many they were; ``values`` itself when every STAT word is zero (the usual frame)."""
+    if not np.asarray(stat).any():
+        return values, 0
+    synced = synced_mask(stat)
+    if synced.all():
+        return values, 0
+    return np.where(synced, values, 0.0), int(np.count_nonzero(~synced))
+
+
 # --------------------------------------------------------------------------
 # frame-stamped vectors (state estimate, EV command)
 

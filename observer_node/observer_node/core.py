@@ -34,7 +34,8 @@ import dataclasses
 
 import numpy as np
 
-from evshield_base.contract import F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu, synced_mask
+from evshield_base.contract import (F_MAX_HZ, F_MIN_HZ, NOMINAL_FREQ_HZ, FrameReject, check_pmu,
+                                    without_unsynced)
 
 
 MAX_GAP_FRAMES = 1000
@@ -241,10 +242,8 @@ class StateObserver:
             self._x_filt = x            # prediction only: no update from a bad frame
             return None
         innovation = (f_hz - NOMINAL_FREQ_HZ) - self.m.C @ x
-        synced = synced_mask(stat) if np.asarray(stat).any() else None   # None: all synced
-        if synced is not None and not synced.all():   # unsynced ones are left out of the correction
-            c.unsynced_values += int(np.count_nonzero(~synced))
-            innovation = np.where(synced, innovation, 0.0)
+        innovation, unsynced = without_unsynced(innovation, stat)   # left out of the correction
+        c.unsynced_values += unsynced
         x = x + self.m.M @ innovation
         if not np.isfinite(x).all():     # overflow of a diverging estimate: restart, never publish NaN
             c.resets += 1
