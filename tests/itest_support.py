@@ -120,6 +120,22 @@ def explain(proc: subprocess.CompletedProcess, run_dir: Path) -> str:
             f"{proc.stderr[-3000:]}\n" + "\n".join(logs))
 
 
+#: The counters by which a node says a lock-step frame went on without one of its inputs
+#: (after a wall-clock wait, a resend or the CMS's held set-points): any of them non-zero in
+#: a run without faults means the run is not the deterministic lock-step result.
+IRREGULAR = {"observer": ("missing_inputs",),
+             "grid_sim": ("resent_frames", "missed_deadlines", "late_inputs"),
+             "cms_ocpp_bridge": ("stale_answers", "late_commands")}
+
+
+def irregular_counters(run_dir: Path) -> dict[str, int]:
+    """``{"node.counter": n}`` of :data:`IRREGULAR` that are not zero in a run's run.json."""
+    import json
+    nodes = json.loads((Path(run_dir) / "run.json").read_text())["node_counters"]
+    return {f"{n}.{k}": int(nodes[n][k]) for n, keys in IRREGULAR.items() for k in keys
+            if int(nodes[n][k])}
+
+
 class Bag:
     """A recorded run read back with rosbags' AnyReader (after a recovery when needed)."""
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from itest_support import DOMAINS, LINEAR_MODEL, REPO, subprocess_env
+from itest_support import DOMAINS, LINEAR_MODEL, REPO, irregular_counters, subprocess_env
 
 #: cs2_a1 and cs2_a3 are independent (they run side by side); cs4_mixed_a1 is measured
 #: against cs2_a1, so it waits for it and gets its recorded series.
@@ -55,6 +55,12 @@ def table_rows(report: str) -> list[str]:
     return [ln for ln in report.splitlines() if re.match(r"\| (CS\d|beyond|events) \|", ln)]
 
 
+def assert_regular(out: Path, rows) -> None:
+    """Every row's run took each frame on with all its inputs: the report can be compared."""
+    odd = {k: c for k in rows if (c := irregular_counters(out / k))}
+    assert not odd, f"lock-step runs that went on without an input: {odd}"
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, real_gains):
     """The rows one at a time (``--jobs 1``), the way the study always ran them."""
@@ -64,6 +70,7 @@ def reference(tmp_path_factory, real_gains):
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (tmp / "report" / "REPORT.md").read_text()
     assert len(table_rows(report)) == len(ROWS), report
+    assert_regular(tmp / "report", ROWS)
     return base, tmp / "report", report
 
 
@@ -74,6 +81,7 @@ def test_jobs_2_gives_the_same_report_as_jobs_1(reference, tmp_path):
     proc = study(base, out, "--jobs", "2", "--domain-base", str(first), quiet=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     fanned = (out / "REPORT.md").read_text()
+    assert_regular(out, ROWS)
     assert table_rows(fanned) == table_rows(report)
     assert fanned == report                      # checks and figures too
     # each row in its own domain of the pool, one progress line over all rows, no per-run lines
@@ -115,6 +123,7 @@ def test_rows_on_a_dask_local_cluster(reference, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "on Dask at tcp://127.0.0.1:" in proc.stderr
     got = (out / "REPORT.md").read_text()
+    assert_regular(out, rows)
     assert table_rows(got) == ref_rows
     # the worker sent the whole run folder back: the report writer and the cache see a local run
     for key in rows:

@@ -110,6 +110,13 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         **faults,
     }
     observer = {"gain_file": gain, "frame_period_s": period, **ev}
+    if lockstep:
+        # the command a frame's update needs is on its way whenever the plant sent the frame
+        # (the plant sends the frame again when it is lost): a wall-clock wait of the observer
+        # must not decide an estimate, however long the defender is held up between its
+        # readers (50 ms of a stalled vCPU would take frame k on without command k-1)
+        deadline_s = sc["nodes.grid_sim"].get("deadline_s", contract.LOCKSTEP_DEADLINE_S)
+        observer["input_wait_s"] = 2.0 * float(deadline_s)
     defender = {"gain_file": gain, "frame_period_s": period, "ev_fleet_mw": sc.fleet_mw,
                 "ev_capacity_mw": capacity, "ev_capacity_mvar": capacity, **ev, **faults}
     case_hash = ""

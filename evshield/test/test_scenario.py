@@ -139,6 +139,21 @@ def test_node_parameters(tmp_path):
     assert yaml.safe_load(f.read_text())["/**"]["ros__parameters"]["end_time_s"] == 12.0
 
 
+def test_a_lockstep_observer_waits_longer_than_the_plant(tmp_path):
+    """In lock-step the plant, not the observer's wall clock, ends a frame's wait for its
+    command (the plant's resend comes first); realtime keeps the node's short wait."""
+    lock = node_parameters(scn.from_dict({}), tmp_path / "bag")
+    assert lock["observer"]["input_wait_s"] == 2 * 0.5           # the plant's default deadline
+    slow = node_parameters(scn.from_dict({"nodes": {"grid_sim": {"deadline_s": 2.0}}}),
+                           tmp_path / "bag")
+    assert slow["observer"]["input_wait_s"] == 4.0
+    realtime = node_parameters(scn.from_dict({"ros": {"mode": "realtime"}}), tmp_path / "bag")
+    assert "input_wait_s" not in realtime["observer"]
+    mine = node_parameters(scn.from_dict({"nodes": {"observer": {"input_wait_s": 0.01}}}),
+                           tmp_path / "bag")
+    assert mine["observer"]["input_wait_s"] == 0.01              # the scenario's own wins
+
+
 def test_expected_graph_covers_the_data_flow():
     g = expected_graph()
     assert g["/evshield/pmu"] == (1, 5) and g["/evshield/ev_command"] == (1, 3)

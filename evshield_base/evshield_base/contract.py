@@ -151,6 +151,10 @@ TRIP_BAND_HZ = (57.5, 61.5)
 FRAME_PERIOD_S = 0.01
 """Default PMU frame period (s): 100 frames/s."""
 
+LOCKSTEP_DEADLINE_S = 0.5
+"""Default lock-step deadline (s, wall): the plant sends a frame again when its answers have
+not all come in this long (a dead or stalled node), then goes on without them."""
+
 EV_BUSES: tuple[int, ...] = NEW_ENGLAND.ev_buses
 """The EV buses of the default case (``offline_synthesis/case/new_england.yaml``: its 19 load
 buses), each with an aggregate EV load, in channel order."""

@@ -40,7 +40,7 @@ class GridSimNode(Node):
         linear_model_path = d("linear_model_path", "", "LinearModel .npz for plant 'linear'")
         frame_period_s = d("frame_period_s", ct.FRAME_PERIOD_S, "PMU frame period, s")
         end_time_s = d("end_time_s", 30.0, "time of the last frame, s")
-        deadline_s = d("deadline_s", 0.5, "lock-step: wall time to wait for a frame's answers, s")
+        deadline_s = d("deadline_s", ct.LOCKSTEP_DEADLINE_S, "lock-step: wall time to wait for a frame's answers, s")
         self.resend_limit = d("resend_limit", 1, "lock-step: times a frame is sent again before "
                                                  "going on without its answers")
         self.realtime = d("realtime", False, "pace frames to the wall clock instead of lock-step")

@@ -3,8 +3,12 @@
 Thin shell over :mod:`observer_node.core`.  The estimate for frame k is
 published with frame k's stamp and seq.  The time update into frame k needs
 the command for frame k-1; if it has not arrived when frame k does, the frame
-waits up to ``input_wait_s`` (wall) for it, then goes on with the last known
-command (counted as ``missing_inputs``).
+waits for it until the next frame (or frame k sent again) comes, at most
+``input_wait_s`` (wall), then goes on with the last known command (counted as
+``missing_inputs``).  It does not wait when frame k-1 came twice: the plant sent
+it again because its answers went missing, so its command is lost.  In lock-step the
+launcher makes ``input_wait_s`` longer than the plant's deadline: the plant then
+ends every wait, and a stalled defender cannot change an estimate.
 """
 
 from __future__ import annotations
@@ -38,7 +42,8 @@ class ObserverNode(Node):
         ev_buses = d("ev_buses", list(ct.EV_BUSES), "EV buses (command channel order)")
         f_min_hz = d("f_min_hz", ct.F_MIN_HZ, "reject frames with a frequency below this, Hz")
         f_max_hz = d("f_max_hz", ct.F_MAX_HZ, "reject frames with a frequency above this, Hz")
-        self.input_wait_s = d("input_wait_s", 0.05, "wall time a frame waits for the previous command, s")
+        self.input_wait_s = d("input_wait_s", 0.05, "wall time a frame waits at most for the previous "
+                                              "command, s (lock-step: above the plant's deadline)")
         diag_period_s = d("diag_period_s", 1.0, "wall time between /diagnostics messages, s")
         if not gain_file:
             raise ObserverError("parameter gain_file is required")
@@ -60,6 +65,8 @@ class ObserverNode(Node):
         ru.subscription(self, ct.EV_COMMAND, self.command_callback)
         self._msg = ct.msg_class(ct.STATE_ESTIMATE)()
         self._pending: ct.PmuFrame | None = None
+        self._last_pmu_seq: int | None = None    # seq of the latest PMU frame received
+        self._resent_seq: int | None = None      # ... of the latest one received twice
         self._pending_since = 0.0
         self._last_stamp_ns = 0
         clock = ru.steady_clock()
@@ -78,11 +85,15 @@ class ObserverNode(Node):
             self.core.counters.rejected += 1
             self.get_logger().warning(f"PMU frame rejected: {exc}", throttle_duration_sec=1.0)
             return
+        if frame.seq == self._last_pmu_seq:
+            self._resent_seq = frame.seq
+        self._last_pmu_seq = frame.seq
         if self.answer.resend(frame.seq):
             return
         if self._pending is not None:
             self._process(self._pending)
-        if self.input_wait_s > 0 and self.core.needs_input(frame.seq) is not None:
+        waits_for = self.core.needs_input(frame.seq)
+        if self.input_wait_s > 0 and waits_for is not None and waits_for != self._resent_seq:
             self._pending = frame
             self._pending_since = time.monotonic()
             self._wait_timer.reset()
