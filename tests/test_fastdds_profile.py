@@ -8,7 +8,7 @@ import sys
 from evshield.launcher import FASTDDS_PROFILE, ros_env
 
 
-def test_the_fastdds_profile_sets_discovery_timing_only_and_fast_dds_takes_it(tmp_path, domain_id):
+def test_the_fastdds_profile_sets_timing_only_and_fast_dds_takes_it(tmp_path, domain_id):
     import xml.etree.ElementTree as ET
 
     ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
@@ -20,6 +20,13 @@ def test_the_fastdds_profile_sets_discovery_timing_only_and_fast_dds_takes_it(tm
     assert leaves == {"sec", "nanosec"}
     period = participant.find("f:rtps/f:builtin/f:discovery_config/f:leaseAnnouncement", ns)
     assert 0 < int(period.find("f:sec", ns).text) + int(period.find("f:nanosec", ns).text) / 1e9 < 1
+    # the writers' default: a heartbeat period below a second, nothing else (the ROS QoS of each
+    # endpoint is rmw_fastrtps's to set)
+    (writer,) = root.findall("f:profiles/f:data_writer", ns)
+    assert writer.get("is_default_profile") == "true"
+    assert {el.tag.split("}")[1] for el in writer.iter() if len(el) == 0} == {"sec", "nanosec"}
+    beat = writer.find("f:times/f:heartbeatPeriod", ns)
+    assert 0 < int(beat.find("f:sec", ns).text) + int(beat.find("f:nanosec", ns).text) / 1e9 < 1
     # Fast DDS parses it (it logs a bad profile's errors, on stdout) and a participant comes up
     code = ("import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); "
             "print('up'); n.destroy_node(); rclpy.shutdown()")

@@ -96,6 +96,12 @@ def test_lockstep_runs_are_deterministic(tmp_path, domain_id, real_gains):
         assert set(started.values()) == {how}, started
     a, b = Bag(r1 / "bag"), Bag(r2 / "bag")
     assert len(a.raw[contract.PMU.name]) == len(b.raw[contract.PMU.name]) == 801
+    # nothing lost from any stream of the bag: one clock tick, estimate, command, applied
+    # set-point and attack answer per frame
+    for bag in (a, b):
+        for topic in (contract.CLOCK, contract.STATE_ESTIMATE, contract.EV_COMMAND,
+                      contract.EV_APPLIED, contract.ATTACK):
+            assert len(bag.raw[topic.name]) == 801, (topic.name, len(bag.raw[topic.name]))
     sa, _, fa = a.pmu()
     sb, _, fb = b.pmu()
     assert np.array_equal(sa, sb)

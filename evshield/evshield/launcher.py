@@ -37,8 +37,10 @@ class LaunchError(RuntimeError):
 
 #: Fast DDS profile of a run's processes: participants announce themselves every 0.3 s (the
 #: default is seconds), so nodes that missed each other's first announcements while starting
-#: on a loaded machine meet within 0.3 s.  Discovery timing only; the file says why.
-FASTDDS_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
+#: on a loaded machine meet within 0.3 s, and reliable writers send a heartbeat every 0.1 s
+#: (default 3 s), so a sample that did not reach a reader is sent again within 0.1 s.  Timing
+#: only; the file says why.
+FASTDDS_PROFILE = Path(__file__).with_name("fastdds_profile.xml")
 
 
 def dds_env(domain_id: int, env) -> None:
