@@ -293,7 +293,15 @@ def judge(row: Row, run_dir: Path, ref_max_hz: float | None, unmitigated_max_hz:
         allowed = int(np.ceil(2 * FLUSH_PERIOD_S * max(run.get("rtf", 1.0), 1.0) / period_s)) + 1
         why = (why + "; " if why else "") + (f"{lost} frames lost, at most {allowed} allowed "
                                              f"(2 flush periods of {FLUSH_PERIOD_S:g} s)")
-    ok = readable and lost <= allowed and ok_extra and (row.key == "none" or det_ms is not None)
+    # a restarted node may leave nothing to detect: when the plant held the frame (its deadline,
+    # or a recorder that fell behind) until the new process answered it, no frame went without
+    # the node's answer; such a row is judged by the rejoin and the calm last 5 s alone
+    absorbed = restart_of(row) and det_ms is None and safe_ms is not None
+    if absorbed:
+        why = (why + "; " if why else "") + ("no frame went without its answer: the restarted "
+                                             "node answered the frames of its downtime")
+    ok = readable and lost <= allowed and ok_extra and (row.key == "none" or det_ms is not None
+                                                        or absorbed)
     if row.criterion.startswith("max |Δf| within 10 %") and ref_max_hz:
         ok = ok and max_hz <= 1.1 * ref_max_hz
     if row.criterion.startswith("same max") and ref_max_hz:
@@ -498,7 +506,10 @@ def report_markdown(results: list[dict], quick: bool, base: dict, unmit: float |
               "sync bit; stale / out-of-range: the defender's first HOLD command; killed defender: the "
               "CMS's first answer without a command; killed CMS / attacker: the first frame the plant "
               "went on without their answer; killed observer: the defender's first HOLD; forged: the "
-              "first refusal (every forged message is refused on arrival).",
+              "first refusal (every forged message is refused on arrival). A restart can leave "
+              "nothing to detect: when the plant held its frame (deadline, a recorder behind) "
+              "until the new process answered, no frame went without the node's answer; the "
+              "row then passes on the rejoin and the calm last 5 s, and its note says so.",
               "- *safe state*: frame faults: the same frame (nothing is used twice or out of order); "
               "killed defender: the EVs' applied set-points reach zero (validity 0.5 s, then a 0.5 s "
               "ramp); killed CMS: the plant's EV input reaches zero (the last set-point's validity + "
