@@ -246,9 +246,9 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
         t0 = t_last
         while rclpy.ok():
             executor.spin_once(timeout_sec=alone_quiet_s / 2)
-            now = time.monotonic()
-            if node.writer.message_count != last:
-                last, t_last = node.writer.message_count, now
+            count, now = node.writer.message_count, time.monotonic()
+            if count != last:
+                last, t_last = count, now
             elif now - t_last >= drain_quiet_s:
                 return "quiet"
             elif now - t_last >= alone_quiet_s and not node.others_publishing():
