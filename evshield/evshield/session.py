@@ -103,6 +103,9 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         **ev,
         "inject_nan_seq": nan_seq,
         "wait_for_start": True,
+        # the launcher sends 'start' only once every node has reported its own matches
+        # (RunGraph.wait_ready): no settling time is needed after it (0.2 s of each run)
+        "start_settle_s": 0.0,
         # the plant counts its own matched PMU subscribers: observer, defender, attacker, recorder
         "min_subscribers": len(PMU_SUBSCRIBERS),
         "exit_on_finish": True,
