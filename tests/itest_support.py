@@ -129,10 +129,13 @@ IRREGULAR = {"observer": ("missing_inputs",),
 
 
 def irregular_counters(run_dir: Path) -> dict[str, int]:
-    """``{"node.counter": n}`` of :data:`IRREGULAR` that are not zero in a run's run.json."""
+    """``{"node.counter": n}`` of :data:`IRREGULAR` that are not zero in a run's run.json
+    (an open-loop run has no control room: only the plant's)."""
     import json
-    nodes = json.loads((Path(run_dir) / "run.json").read_text())["node_counters"]
-    return {f"{n}.{k}": int(nodes[n][k]) for n, keys in IRREGULAR.items() for k in keys
+    run = json.loads((Path(run_dir) / "run.json").read_text())
+    nodes = run["node_counters"]
+    roles = ["grid_sim"] if run.get("open_loop") else list(IRREGULAR)
+    return {f"{n}.{k}": int(nodes[n][k]) for n in roles for k in IRREGULAR[n]
             if int(nodes[n][k])}
 
 

@@ -90,7 +90,7 @@ def write_ros2_run_kit(sc: scn.Scenario, out_dir: Path) -> int:
     """The parameter files of the scenario's (mitigated) run, and the commands to run it with
     ``ros2 run``, one terminal per node, on a machine with a full ROS 2 install."""
     from .install_tree import EXECUTABLES
-    from .session import START_ORDER, node_parameters, write_params_file
+    from .session import node_parameters, run_roles, write_params_file
 
     out_dir = Path(out_dir).resolve()
     if (out_dir / "bag").exists():
@@ -100,7 +100,7 @@ def write_ros2_run_kit(sc: scn.Scenario, out_dir: Path) -> int:
            "   # in every terminal")
     print(f"# {sc.name}: one terminal per node, after `source install/setup.bash` of ros_ws/")
     print(env)
-    for role in START_ORDER:
+    for role in run_roles(sc):
         pfile = write_params_file(out_dir / f"{role}.yaml", params[role])
         pkg, exe = EXECUTABLES[role]
         print(f"ros2 run {pkg} {exe} --ros-args --params-file {pfile}")

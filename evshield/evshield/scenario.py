@@ -265,6 +265,10 @@ FIELDS: tuple[Field, ...] = (
     Field("controller.gain_file", "package://offline_synthesis/gains/mixed_robust", _path,
           "gain file (offline_synthesis.gainfile)"),
     Field("controller.enabled", True, _bool, "false: the defender commands zero (no mitigation)"),
+    Field("controller.open_loop", False, _bool,
+          "with enabled false: run the grid without its control room (no observer, defender or "
+          "CMS bridge; the EV set-points stay zero): the frequencies of the disabled defender's "
+          "graph, in less time (the studies' no-mitigation rows)"),
     Field("controller.threshold_hz", 0.03, _num(0.0, 1.0, open_lo=True),
           "the defender engages when any |freq_dev_hz| exceeds this, Hz"),
     Field("controller.always_engaged", False, _bool,
@@ -512,6 +516,15 @@ def from_dict(data: Any, source: Path | None = None, base_dir: Path | None = Non
                             f"duration_s ({values['duration_s']:g})")
     if values["attack.stop_s"] is not None and values["attack.stop_s"] <= values["attack.start_s"]:
         raise ScenarioError(f"{label}: attack.stop_s is not after attack.start_s")
+    if values["controller.open_loop"]:
+        why = ("controller.enabled is true" if values["controller.enabled"] else
+               "faults.inject is set (faults act on the control room's nodes)"
+               if values["faults.inject"] or values["faults.nan_frame_s"] is not None else
+               "ocpp.transport is websocket (the link is the CMS bridge's)"
+               if values["ocpp.transport"] != "none" else
+               "compare_no_mitigation is true" if values["compare_no_mitigation"] else "")
+        if why:
+            raise ScenarioError(f"{label}: controller.open_loop runs no control room, but {why}")
     from evshield_base.faults import parse_faults
     for f in parse_faults(values["faults.inject"]):
         where = f"{label}: faults.inject[{f.index}] ({f.kind})"

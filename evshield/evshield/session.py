@@ -60,6 +60,13 @@ ROS_NODE_NAMES = {**{v: v for v in contract.NODE_NAMES.values()},
                   "recorder": "evshield_recorder"}
 
 SHUTDOWN_ORDER = ("grid_sim", "recorder")   # plant first, recorder last, the rest together
+#: The control room's roles: an open-loop run (``controller.open_loop``) starts none of them.
+CONTROL_ROOM = ("observer", "defender", "cms_ocpp_bridge")
+
+
+def run_roles(sc: Scenario) -> tuple[str, ...]:
+    """The roles a run of ``sc`` starts, in :data:`START_ORDER`."""
+    return tuple(r for r in START_ORDER if not (sc["controller.open_loop"] and r in CONTROL_ROOM))
 
 
 class RunFailed(RuntimeError):
@@ -73,7 +80,9 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
     """ROS parameters of every node of a run (role -> {name: value}).
 
     A disabled defender runs with an unreachable engagement threshold, so it
-    still answers every frame (with zeros) and the graph is the same.
+    still answers every frame (with zeros) and the graph is the same.  An open-loop
+    run (``controller.open_loop``) has no control room: the plant waits for the
+    attacker only, and its EV set-points stay zero as the disabled defender's are.
     """
     period = sc["plant.frame_period_s"]
     lockstep = sc["ros.mode"] == "lockstep"
@@ -106,8 +115,10 @@ def node_parameters(sc: Scenario, bag_dir: Path, defender_enabled: bool = True
         # the launcher sends 'start' only once every node has reported its own matches
         # (RunGraph.wait_ready): no settling time is needed after it (0.2 s of each run)
         "start_settle_s": 0.0,
-        # the plant counts its own matched PMU subscribers: observer, defender, attacker, recorder
-        "min_subscribers": len(PMU_SUBSCRIBERS),
+        # the plant counts its own matched PMU subscribers (the roles of the run among observer,
+        # defender, CMS bridge, attacker and recorder)
+        "min_subscribers": len(pmu_subscribers(sc)),
+        "expect_ev": not sc["controller.open_loop"],
         "exit_on_finish": True,
         "status_period_s": 0.25,        # launcher progress and fault timing follow the status
         **faults,
@@ -202,13 +213,19 @@ def write_params_file(path: Path, params: dict) -> Path:
 PMU_SUBSCRIBERS = ("observer", "defender", "cms_ocpp_bridge", "attacker", "recorder")
 
 
-def expected_graph() -> dict[str, tuple[int, int]]:
-    """{topic: (min publishers, min subscribers)} of a full run, as the launcher sees it.
+def pmu_subscribers(sc: Scenario) -> tuple[str, ...]:
+    """The roles of a run of ``sc`` that subscribe to the PMU frames."""
+    return tuple(r for r in PMU_SUBSCRIBERS if r in run_roles(sc))
+
+
+def expected_graph(open_loop: bool = False) -> dict[str, tuple[int, int]]:
+    """{topic: (min publishers, min subscribers)} of a full run (or of an open-loop one:
+    no control room), as the launcher sees it.
 
     The launcher's own endpoints count: it publishes run control and
     subscribes to the run status.
     """
-    return {
+    graph = {
         contract.CLOCK.name: (1, 1),               # grid_sim -> recorder
         contract.PMU.name: (1, len(PMU_SUBSCRIBERS)),
         contract.STATE_ESTIMATE.name: (1, 2),      # observer -> defender, recorder
@@ -218,6 +235,11 @@ def expected_graph() -> dict[str, tuple[int, int]]:
         contract.RUN_CONTROL.name: (1, 2),         # launcher -> grid_sim, recorder
         contract.RUN_STATUS.name: (1, 2),          # grid_sim -> launcher, recorder
     }
+    if open_loop:
+        for topic in (contract.STATE_ESTIMATE, contract.EV_COMMAND, contract.EV_APPLIED):
+            del graph[topic.name]
+        graph[contract.PMU.name] = (1, 2)          # attacker, recorder
+    return graph
 
 
 # --------------------------------------------------------------------------- run
@@ -367,7 +389,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     if sc["ocpp.transport"] == "websocket":           # CA, port, stations (evcs_sim processes)
         from . import ocpp_link
         specs += ocpp_link.prepare(sc, run_dir, params["cms_ocpp_bridge"], python=python)
-    for role in START_ORDER:
+    for role in run_roles(sc):
         pfile = write_params_file(run_dir / "params" / f"{role}.yaml", params[role]).resolve()
         argv = (install_tree.node_argv(role, pfile, env) if from_install is not None else
                 [python, "-m", "evshield.noderun", NODE_MODULES[role],
@@ -388,11 +410,13 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     driver = FaultDriver(sc.faults, group, python=python, note=prog.note)
     failure_seen: float | None = None
     failure_sim = 0.0
-    expected = expected_graph()
+    expected = expected_graph(open_loop=sc["controller.open_loop"])
     # a restarted node, or a forger, is one more publisher on its topic (a dead participant
     # stays in discovery until its lease ends)
     exclusive = dict(expected)
     for topic, role in ((contract.EV_COMMAND.name, "defender"), (contract.PMU.name, "grid_sim")):
+        if topic not in expected:
+            continue
         extra = driver.restarts(role) + driver.forged_topics.count(topic.rsplit("/", 1)[-1])
         exclusive[topic] = (expected[topic][0] + extra, expected[topic][1])
     last_exclusive = 0.0
@@ -419,7 +443,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         prog.note(f"started {len(specs)} processes in ROS domain {sc['ros.domain_id']} "
                   f"(logs in {run_dir / 'logs'})")
         ready_s = graph.wait_ready(expected, sc["ros.startup_timeout_s"], check_alive,
-                                   reporting=set(ROS_NODE_NAMES.values()), exclusive=exclusive)
+                                   reporting={ROS_NODE_NAMES[r] for r in run_roles(sc)},
+                                   exclusive=exclusive)
         graph.wait_state({"waiting", "running", "finished"}, sc["ros.startup_timeout_s"],
                          check_alive)
         prog.note(f"graph connected after {ready_s:.2f} s; starting")
@@ -511,6 +536,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "died": sorted(survivors_dead), "node_counters": graph.diagnostics,
         "forged_refused": forged_refused(graph.diagnostics),
         "domain_id": sc["ros.domain_id"], "defender_enabled": defender_enabled,
+        "open_loop": sc["controller.open_loop"],
         "ocpp": _ocpp_summary(sc, run_dir)},
         indent=2) + "\n", encoding="utf-8")
     return outcome

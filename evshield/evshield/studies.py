@@ -157,8 +157,8 @@ def _merge(*parts: dict) -> dict:
 
 
 def _ctl(name: str | None, grid: str = "new_england") -> dict:
-    if name is None:
-        return {"controller": {"enabled": False}}
+    if name is None:                    # no mitigation: the grid without its control room
+        return {"controller": {"enabled": False, "open_loop": True}}
     return {"controller": {"enabled": True, "gain_file": f"package://offline_synthesis/gains/"
                                                          f"{name}_robust{GRIDS[grid].gain_suffix}"}}
 
@@ -398,7 +398,7 @@ def reconnaissance(base: dict, out_dir: Path, progress: bool, recon_s: float = 6
     from .session import run_once
 
     values = _merge(base, GRIDS[grid].values, {"name": "recon", "duration_s": recon_s + 1.5,
-                           "compare_no_mitigation": False, "controller": {"enabled": False},
+                           "compare_no_mitigation": False, **_ctl(None),
                            "attack": {"type": "switching", "start_s": recon_s + 1.0,
                                       "freq_hz": 0.0,
                                       "magnitude_mw": _attack(2, GRIDS[grid].case)["attack"]

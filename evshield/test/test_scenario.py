@@ -62,6 +62,11 @@ BAD = [
     ({"delays": {"std_ms": 2}}, r"delays.std_ms is set but the delay is fixed"),
     ({"delays": {"type": "gaussian", "mean_ms": 5, "max_ms": 2}}, r"max_ms is below"),
     ({"compare_no_mitigation": "yes"}, r"compare_no_mitigation: expected true or false"),
+    ({"controller": {"open_loop": True}}, r"open_loop runs no control room, but controller.enabled"),
+    ({"controller": {"enabled": False, "open_loop": True}, "faults": {"nan_frame_s": 1.0}},
+     r"open_loop runs no control room, but faults.inject is set"),
+    ({"controller": {"enabled": False, "open_loop": True}, "ocpp": {"transport": "websocket"}},
+     r"open_loop runs no control room, but ocpp.transport is websocket"),
     ({"name": "a b"}, r"name: 'a b' is not allowed"),
     ({"faults": {"inject": [{"kind": "kill", "node": "nobody", "at_s": 1}]}},
      r"faults.inject\[0\].node: 'nobody' is not one of"),
@@ -159,6 +164,21 @@ def test_expected_graph_covers_the_data_flow():
     assert g["/evshield/pmu"] == (1, 5) and g["/evshield/ev_command"] == (1, 3)
     assert all(pub >= 1 and sub >= 1 for pub, sub in g.values())
     assert g["/clock"] == (1, 1)          # the recorder; the launcher follows the run status
+    bare = expected_graph(open_loop=True)  # no control room: plant, attacker, recorder
+    assert set(g) - set(bare) == {"/evshield/state_estimate", "/evshield/ev_command",
+                                  "/evshield/ev_applied"}
+    assert bare["/evshield/pmu"] == (1, 2) and bare["/evshield/attack"] == (1, 2)
+
+
+def test_an_open_loop_run_starts_no_control_room(tmp_path):
+    from evshield.session import run_roles
+    sc = scn.from_dict({"controller": {"enabled": False, "open_loop": True}})
+    assert run_roles(sc) == ("recorder", "grid_sim", "attacker")
+    assert len(run_roles(scn.from_dict({"controller": {"enabled": False}}))) == 6
+    p = node_parameters(sc, tmp_path / "bag")["grid_sim"]
+    assert p["expect_ev"] is False and p["min_subscribers"] == 2 and p.get("expect_attack", True)
+    full = node_parameters(scn.from_dict({}), tmp_path / "bag")["grid_sim"]
+    assert full["expect_ev"] is True and full["min_subscribers"] == 5
 
 
 def test_schema_markdown_lists_every_key():

@@ -328,6 +328,9 @@ class GridSimConfig:
     expiry_ramp_s : float       an EV set-point past its validity ramps to zero over this, s
     absent_after : int          lock-step: a source (EV set-points, attack) that missed this many
                                 delivered frames in a row is not waited for until it answers again
+    sources : tuple of str      the sources that answer each frame ('ev', 'attack'); a source
+                                not among them (no CMS bridge in an open-loop run) is never
+                                missing or absent
     pmu_faults : tuple of Fault  sync_loss / out_of_range / stale faults (evshield_base.faults)
     trip_band_hz : () or (low, high)  the run ends at the first frame whose true generator
                                 frequency (before PMU faults) is outside it, Hz; () = never
@@ -344,6 +347,7 @@ class GridSimConfig:
     events: tuple = ()
     expiry_ramp_s: float = 0.5
     absent_after: int = 3
+    sources: tuple[str, ...] = ("ev", "attack")
     pmu_faults: tuple = ()
     trip_band_hz: tuple = TRIP_BAND_HZ
 
@@ -375,6 +379,8 @@ class GridSimConfig:
             raise GridSimError(f"expiry_ramp_s must be >= 0, got {self.expiry_ramp_s}")
         if self.absent_after < 1:
             raise GridSimError(f"absent_after must be >= 1, got {self.absent_after}")
+        if not set(self.sources) <= {"ev", "attack"}:
+            raise GridSimError(f"sources must be among 'ev', 'attack', got {list(self.sources)}")
         band = tuple(float(x) for x in self.trip_band_hz)
         if band and not (len(band) == 2 and band[0] < NOMINAL_FREQ_HZ < band[1]):
             raise GridSimError(f"trip_band_hz must be [] or [low, high] around "
@@ -624,7 +630,7 @@ class GridSimCore:
         c = self.counters
         if not self._withheld:
             for source, got in (("ev", self._ev_answered), ("attack", self._attack_answered)):
-                if not got:
+                if not got and source in self.config.sources:
                     if self.absent(source):
                         setattr(c, f"absent_{source}_frames", getattr(c, f"absent_{source}_frames") + 1)
                     self._missing[source] += 1

@@ -101,6 +101,9 @@ class GridSimNode(Node):
                                inject_nan_invalid=inject_nan_invalid,
                                events=tuple(e for e in events if e.strip()),
                                expiry_ramp_s=expiry_ramp_s, absent_after=absent_after,
+                               sources=tuple(src for src, on in (("ev", self.expect_ev),
+                                                                 ("attack", self.expect_attack))
+                                             if on),
                                pmu_faults=tuple(f for f in fault_list if f.kind in PMU_KINDS),
                                trip_band_hz=tuple(trip_band_hz) if any(trip_band_hz) else ())
         if plant == "linear":
