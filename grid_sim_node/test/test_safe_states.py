@@ -90,6 +90,21 @@ def test_absent_source_is_not_waited_for_until_it_answers_again(model):
     assert not core.answered()                                # waited for again
 
 
+def test_a_source_the_run_does_not_have_is_never_missing(model):
+    """An open-loop run has no CMS bridge (sources ('attack',)): its frames without EV
+    set-points are neither missing nor absent ones, and the EV inputs stay zero."""
+    bare, full = make_core(model, sources=("attack",)), make_core(model, absent_after=3)
+    for core in (bare, full):
+        for _ in range(10):
+            core.offer_attack(attack_input(core))
+            core.step(complete=True)
+    assert bare.counters.absent_ev_frames == 0 and not bare.absent("ev")
+    assert full.counters.absent_ev_frames == 7 and full.absent("ev")
+    assert np.all(bare.ev.effective(bare.t_ns) == 0.0)
+    with pytest.raises(ValueError, match="sources must be among"):
+        GridSimConfig(sources=("ev", "cms"))
+
+
 def test_old_and_repeated_inputs_are_never_applied_and_withheld_frames_need_no_answer(model):
     core = make_core(model)
     for k in range(3):
