@@ -348,6 +348,9 @@ def evaluate(bag_dir: str | Path, gain_file: str | Path, *, observer_input: str 
             new[cmd.seq] = cmd
         if progress and i % 500 == 0:
             progress(i, len(seqs))
+    if not recorded:
+        raise ReplayError(f"{bag_dir}: no EV command recorded (an open-loop run, "
+                          "controller.open_loop, has no defender): nothing to compare with")
     both = sorted(set(recorded) & set(new))
     missing = len(set(recorded) ^ set(new))
     if not both:

@@ -48,9 +48,10 @@ def js(seq, ns, values, names, effort):
                                   velocity=np.zeros(0), effort=np.asarray(effort, float)), JS)
 
 
-def make_bag(path, gain, n=300, case_hash=None):
+def make_bag(path, gain, n=300, case_hash=None, commands=True):
     """Frames with a disturbance at frame 100, and the commands gain ``gain`` gives for them
-    (``case_hash``: the grid case in the bag's metadata, as the recorder keeps it)."""
+    (``case_hash``: the grid case in the bag's metadata, as the recorder keeps it; without
+    ``commands``, the frames only, as an open-loop run records them)."""
     obs, dfd, _ = build_cores(gain, 0.01, {})
     gens = [f"G{i}" for i in range(30, 30 + N_GEN)]
     t = np.arange(n)
@@ -73,8 +74,9 @@ def make_bag(path, gain, n=300, case_hash=None):
         w.write("/clock", TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](clock=stamp(ns)),
                                            "rosgraph_msgs/msg/Clock"), log)
         w.write(contract.PMU.name, js(seq, ns, f, gens, stat), log + 1)
-        w.write(contract.EV_COMMAND.name, js(seq, ns, cmd.u, contract.ev_channel_names(), cmd.flags),
-                log + 2)
+        if commands:
+            w.write(contract.EV_COMMAND.name, js(seq, ns, cmd.u, contract.ev_channel_names(),
+                                                 cmd.flags), log + 2)
     w.close()
     return dfd.counters.engagements
 
@@ -135,3 +137,10 @@ def test_a_bag_takes_gain_files_of_its_own_case_only(tmp_path, gain_files):
         evaluate(tmp_path / "other", a, defender_params={})
     make_bag(tmp_path / "own", a, n=50, case_hash="synthetic")
     assert evaluate(tmp_path / "own", a, defender_params={}).frames == 50
+
+
+def test_a_bag_without_commands_is_refused_in_one_line(tmp_path, gain_files):
+    a, _ = gain_files
+    make_bag(tmp_path / "bag", a, n=50, commands=False)
+    with pytest.raises(ReplayError, match=r"no EV command recorded \(an open-loop run"):
+        evaluate(tmp_path / "bag", a)
