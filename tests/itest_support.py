@@ -134,7 +134,7 @@ def irregular_counters(run_dir: Path) -> dict[str, int]:
     import json
     run = json.loads((Path(run_dir) / "run.json").read_text())
     nodes = run["node_counters"]
-    roles = ["grid_sim"] if run.get("open_loop") else list(IRREGULAR)
+    roles = [n for n in IRREGULAR if n in run["pids"]]          # the nodes the run started
     return {f"{n}.{k}": int(nodes[n][k]) for n in roles for k in IRREGULAR[n]
             if int(nodes[n][k])}
 

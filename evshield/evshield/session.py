@@ -238,7 +238,8 @@ def expected_graph(open_loop: bool = False) -> dict[str, tuple[int, int]]:
     if open_loop:
         for topic in (contract.STATE_ESTIMATE, contract.EV_COMMAND, contract.EV_APPLIED):
             del graph[topic.name]
-        graph[contract.PMU.name] = (1, 2)          # attacker, recorder
+        graph[contract.PMU.name] = (1, len([r for r in PMU_SUBSCRIBERS
+                                             if r not in CONTROL_ROOM]))
     return graph
 
 

@@ -600,11 +600,14 @@ class GridSimCore:
         """Has ``source`` ('ev' or 'attack') missed ``absent_after`` delivered frames in a row?"""
         return self._missing[source] >= self.config.absent_after
 
-    def answered(self, need_ev: bool = True, need_attack: bool = True) -> bool:
-        """Have the required answers to the current frame arrived?  An absent source (its node
-        died) and a withheld frame are not waited for."""
+    def answered(self, need_ev: bool | None = None, need_attack: bool | None = None) -> bool:
+        """Have the required answers to the current frame arrived (by default those of the
+        config's ``sources``)?  An absent source (its node died) and a withheld frame are not
+        waited for."""
         if self._withheld:
             return True
+        need_ev = "ev" in self.config.sources if need_ev is None else need_ev
+        need_attack = "attack" in self.config.sources if need_attack is None else need_attack
         ev = self._ev_answered or not need_ev or self.absent("ev")
         attack = self._attack_answered or not need_attack or self.absent("attack")
         return ev and attack

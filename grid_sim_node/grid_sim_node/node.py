@@ -247,7 +247,7 @@ class GridSimNode(Node):
 
     def realtime_callback(self) -> None:
         if self.state == "running":
-            self.advance(complete=self.core.answered(self.expect_ev, self.expect_attack))
+            self.advance(complete=self.core.answered())
 
     def diag_callback(self) -> None:
         counters = dict(vars(self.core.counters), state=self.state, seq=self.core.seq,
@@ -277,7 +277,7 @@ class GridSimNode(Node):
         self.publish_frame()
 
     def _maybe_advance(self) -> None:
-        if self.state != "running" or not self.core.answered(self.expect_ev, self.expect_attack):
+        if self.state != "running" or not self.core.answered():
             return
         if self.realtime:
             self._finish_step()             # in the frame's slack, after its answers
