@@ -229,18 +229,16 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
     """Spin until SIGINT / SIGTERM, then keep taking what is still queued (until no message
     came for ``drain_quiet_s``, at most ``drain_max_s``), so a stopped recorder keeps every
     message published before its stop.  When no other node publishes on a recorded topic any
-    more (the launcher stops the recorder after every other node: their writes are in its
-    queues already), ``alone_quiet_s`` without a message is enough.
+    more (the launcher stops the recorder after every other node, and a node leaves only once
+    the recorder has acknowledged what it published, ``rosnode.wait_for_acks``: their writes
+    are in its queues already), ``alone_quiet_s`` without a message is enough.
 
     Returns how the drain ended: ``"alone"``, ``"quiet"``, ``"at most"`` (``drain_max_s``) or
     ``"shutdown"`` (the context was shut down)."""
-    import signal
-
-    stop = []
-    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop = ru.StopSignal()
+    stop.wake(executor)
     try:
-        while rclpy.ok() and not stop:
+        while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
         last, t_last = node.writer.message_count, time.monotonic()
         t0 = t_last
@@ -257,8 +255,7 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
                 return "at most"
         return "shutdown"
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        stop.restore()
 
 
 def main(args=None):

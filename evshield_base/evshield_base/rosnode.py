@@ -5,8 +5,9 @@
   accepted); a value of the wrong type raises :class:`ParamError` with one
   clear line.
 * :func:`run` is the Jazzy ``main()``: an executor spun in short turns, clean exit on
-  SIGINT/SIGTERM, a bad parameter or configuration printed as one line and a
-  non-zero exit code, never a traceback.
+  SIGINT/SIGTERM (:class:`StopSignal`) once its subscribers have acknowledged what it
+  published (:func:`wait_for_acks`), a bad parameter or configuration printed as one line
+  and a non-zero exit code, never a traceback.
 * :class:`FrameAnswer` keeps a node's last answer and sends it again when the
   plant repeats that frame.
 """
@@ -14,7 +15,11 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import sys
+import threading
+import time
 from typing import Any, Callable
 
 import rclpy
@@ -290,12 +295,100 @@ def spin_until_shutdown(executor, poll_s: float = 0.1, keep_going: Callable[[], 
     """Spin in short turns until the context shuts down (or ``keep_going()`` is False).
 
     ``EventsExecutor.spin()`` was seen to ignore SIGINT (and to busy-loop
-    after shutdown); rclpy's signal handler shuts the context down, which
-    wakes the executor, so checking :func:`rclpy.ok` between turns ends the
-    loop on SIGINT and SIGTERM.
+    after shutdown); checking between turns ends the loop however it is asked to end
+    (a :class:`StopSignal`, or rclpy's own signal handler shutting the context down).
     """
     while rclpy.ok() and (keep_going is None or keep_going()):
         executor.spin_once(timeout_sec=poll_s)
+
+
+class StopSignal:
+    """SIGINT and SIGTERM as a request to stop, with the context left up (rclpy's own handler
+    shuts the context down at once, and a publisher of a shut-down context can no longer wait
+    for its subscribers' acknowledgements: :func:`wait_for_acks`).
+
+    Install it right after ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``;
+    with :meth:`wake` a signal also wakes the executor at once (the signal's byte on a wake-up
+    pipe, read by a small thread that calls the executor's ``wake()``), so stopping is as
+    prompt as with rclpy's handler.  :meth:`close` ends that thread, :meth:`restore` also puts
+    the previous handlers back.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = False
+        self._executor = None
+        self._pipe = os.pipe()
+        os.set_blocking(self._pipe[1], False)
+        self._previous_fd = signal.set_wakeup_fd(self._pipe[1])
+        self._previous = {sig: signal.signal(sig, self._handler) for sig in self.SIGNALS}
+        self._thread = threading.Thread(target=self._watch, name="stop-signal", daemon=True)
+        self._thread.start()
+
+    def _handler(self, signum, frame) -> None:
+        self.requested = True
+
+    def _watch(self) -> None:
+        while (b := os.read(self._pipe[0], 1)[0]) not in self.SIGNALS:
+            if b == 0:
+                return
+        self.requested = True
+        if self._executor is not None:
+            self._executor.wake()
+
+    def wake(self, executor) -> None:
+        """Wake ``executor`` (its ``spin_once``) when a signal comes."""
+        self._executor = executor
+        if self.requested:
+            executor.wake()
+
+    def close(self) -> None:
+        """End the wake-up thread (a signal still sets :attr:`requested`).  Call it before the
+        node is destroyed: with the thread still reading the wake-up pipe, a plant that ended
+        by itself left its endpoints in the others' graphs after it exited (the recorder's
+        drain then waited out its quiet time instead of ending alone; not understood, seen in
+        ``tests/test_recorder_crash.py`` every time)."""
+        if self._thread.is_alive():
+            signal.set_wakeup_fd(self._previous_fd)
+            os.write(self._pipe[1], b"\0")
+            self._thread.join()
+            for fd in self._pipe:
+                os.close(fd)
+
+    def restore(self) -> None:
+        """:meth:`close`, and the previous SIGINT / SIGTERM handlers back."""
+        self.close()
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+#: Longest a stopping node waits for the subscribers of its reliable topics to acknowledge what
+#: it published, s (the launcher's SIGINT grace is 5 s).
+ACK_WAIT_S = 2.0
+
+
+def wait_for_acks(node: Node, timeout_s: float = ACK_WAIT_S) -> bool:
+    """Wait until every reliable publisher of ``node`` has had all it published acknowledged
+    by its subscribers (at most ``timeout_s`` in all); True if all was.
+
+    A node that leaves at once takes with it what a subscriber has not received yet: a
+    reliable sample that did not reach the recorder (its queue overflowed while the run kept
+    both cores busy) comes again only from the writer, at its next heartbeat, and every later
+    sample of the topic waits behind it.  A study row on a loaded machine lost 418 of 501
+    EV answers that way (the recorder held 0-82: no EV energy in the report).
+    """
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    acked = True
+    for pub in list(node.publishers):
+        left = max(0.0, deadline - time.monotonic())
+        try:
+            acked = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
+        except Exception:  # noqa: BLE001 - a publisher already destroyed has nothing to wait for
+            pass
+    return acked
 
 
 def freeze_setup() -> None:
@@ -327,11 +420,14 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
     keep_going : callable, optional
         ``keep_going(node)`` False ends the spin (exit code from ``node.exit_code``).
     """
+    from rclpy.signals import SignalHandlerOptions
+
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # e.g. an unreadable --params-file: one line, not a traceback
         print(f"{prog}: error: {str(exc).strip().splitlines()[0]}", file=sys.stderr, flush=True)
         return 2
+    stop = StopSignal()
     node = None
     rc = 0
     try:
@@ -339,9 +435,10 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
         freeze_setup()
         executor = make_executor()
         executor.add_node(node)
+        stop.wake(executor)
         with profiled(prog):
-            spin_until_shutdown(executor, keep_going=None if keep_going is None else
-                                (lambda: keep_going(node)))
+            spin_until_shutdown(executor, keep_going=lambda: not stop.requested and (
+                keep_going is None or keep_going(node)))
         if keep_going is not None:
             rc = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -357,8 +454,13 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
             raise
     finally:
         if node is not None:
+            if rclpy.ok():
+                wait_for_acks(node)
+        stop.close()
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
         _dump_trace(prog)
     return rc
 
@@ -366,17 +468,14 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
 # --------------------------------------------------------------------------
 # latency tracing (EVSHIELD_TRACE=<dir>: each process writes <dir>/<prog>.trace at exit)
 
-import os as _os
-import time as _time
-
-_TRACE_DIR = _os.environ.get("EVSHIELD_TRACE", "")
+_TRACE_DIR = os.environ.get("EVSHIELD_TRACE", "")
 _trace: list[tuple[float, str, int]] = []
 
 
 def trace(tag: str, seq: int) -> None:
     """Record (monotonic time, tag, seq) when tracing is on; a no-op otherwise."""
     if _TRACE_DIR:
-        _trace.append((_time.monotonic(), tag, seq))
+        _trace.append((time.monotonic(), tag, seq))
 
 
 @contextlib.contextmanager
@@ -385,7 +484,7 @@ def profiled(prog: str):
     ``<dir>/<prog>.prof`` (read it with ``pstats``); a no-op otherwise.  :func:`run` profiles
     every node's spin, the recorder its own; the functions' own times are inflated by the
     profiler, most for many small Python calls, so compare them with each other."""
-    out = _os.environ.get("EVSHIELD_PROFILE", "")
+    out = os.environ.get("EVSHIELD_PROFILE", "")
     if not out:
         yield
         return
@@ -397,11 +496,11 @@ def profiled(prog: str):
         yield
     finally:
         prof.disable()
-        prof.dump_stats(_os.path.join(out, f"{prog}.prof"))
+        prof.dump_stats(os.path.join(out, f"{prog}.prof"))
 
 
 def _dump_trace(prog: str) -> None:
     if _TRACE_DIR and _trace:
-        with open(_os.path.join(_TRACE_DIR, f"{prog}.trace"), "w") as f:
+        with open(os.path.join(_TRACE_DIR, f"{prog}.trace"), "w") as f:
             for t, tag, seq in _trace:
                 f.write(f"{t:.9f} {tag} {seq}\n")
