@@ -79,7 +79,9 @@ def test_unplanned_death_of_a_node_is_named_and_the_run_goes_on(tmp_path, domain
                 (run_dir / "logs" / "grid_sim.log").read_text(errors="replace")
                 if (run_dir / "logs" / "grid_sim.log").exists() else ""):
             time.sleep(0.05)
-        time.sleep(1.0)
+        # early in the run: its 15 s of lock-step take about 1.5 s of wall time now (6 s when
+        # this test was written), so a kill 1 s in left little margin
+        time.sleep(0.3)
         import psutil
         for child in psutil.Process(proc.pid).children(recursive=True):
             if "attacker_node.node" in " ".join(child.cmdline()):

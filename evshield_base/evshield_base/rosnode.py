@@ -369,20 +369,30 @@ ACK_WAIT_S = 2.0
 
 
 def wait_for_acks(node: Node, timeout_s: float = ACK_WAIT_S) -> bool:
-    """Wait until every reliable publisher of ``node`` has had all it published acknowledged
-    by its subscribers (at most ``timeout_s`` in all); True if all was.
+    """Wait until every reliable publisher of ``node`` but its ``/diagnostics`` one has had all
+    it published acknowledged by its subscribers (at most ``timeout_s`` in all); True if all was.
 
     A node that leaves at once takes with it what a subscriber has not received yet: a
     reliable sample that did not reach the recorder (its queue overflowed while the run kept
     both cores busy) comes again only from the writer, at its next heartbeat, and every later
     sample of the topic waits behind it.  A study row on a loaded machine lost 418 of 501
     EV answers that way (the recorder held 0-82: no EV energy in the report).
+
+    ``/diagnostics`` is left out: every node publishes it when the plant leaves (its match
+    counts change), just before its own stop, so waiting for it held each stop until the
+    next heartbeat (25 ms on average, 108 ms at most, of the 0.1-0.13 s a run's stop took
+    longer with it), for counters that nobody reads any more (the launcher does not spin
+    while it stops the nodes).
     """
     from rclpy.duration import Duration
+
+    from . import contract as ct
 
     deadline = time.monotonic() + timeout_s
     acked = True
     for pub in list(node.publishers):
+        if pub.topic_name == ct.DIAGNOSTICS.name:
+            continue
         left = max(0.0, deadline - time.monotonic())
         try:
             acked = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
