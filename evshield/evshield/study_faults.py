@@ -102,10 +102,13 @@ def fault_rows(t_s: float) -> list[Row]:
 
 QUICK = ("none", "loss5", "dup", "kill_defender", "forge_cmd", "restart_defender")
 #: ``--quick`` run length, s; a row that starts a process during the run takes
-#: QUICK_PROCESS_DURATION_S: a restarted node or the forger needs a few wall seconds (process
-#: start, discovery) to join, and the linear graph runs at about twice real time
+#: QUICK_PROCESS_DURATION_S: a restarted node or the forger needs a few wall seconds (its
+#: ``restart_after_s``, process start, discovery) to join, and the linear graph runs at about
+#: 9x real time (2026-12-25): those seconds are 10-20 s of the run.  With 30 s, a restarted
+#: defender on a loaded machine (the full test suite; two busy loops beside it: 4 of 14 runs)
+#: rejoined too late for the row's last 5 s.
 QUICK_DURATION_S = 12.0
-QUICK_PROCESS_DURATION_S = 30.0
+QUICK_PROCESS_DURATION_S = 60.0
 
 
 # --------------------------------------------------------------------------- bag reading
