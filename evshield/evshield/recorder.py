@@ -238,8 +238,7 @@ def spin_and_drain(executor, node: "RecorderNode", drain_quiet_s: float = 0.3,
     stop = ru.StopSignal()
     stop.wake(executor)
     try:
-        while rclpy.ok() and not stop.requested:
-            executor.spin_once(timeout_sec=0.1)
+        ru.spin_until_shutdown(executor, keep_going=lambda: not stop.requested)
         last, t_last = node.writer.message_count, time.monotonic()
         t0 = t_last
         while rclpy.ok():

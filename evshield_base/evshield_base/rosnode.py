@@ -463,10 +463,9 @@ def run(node_factory: Callable[[], Node], prog: str, args=None,
         else:
             raise
     finally:
-        if node is not None:
-            if rclpy.ok():
-                wait_for_acks(node)
-        stop.close()
+        if node is not None and rclpy.ok():
+            wait_for_acks(node)
+        stop.close()                                # before the node is destroyed
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
