@@ -69,12 +69,19 @@ def test_run_folder_holds_bag_metrics_plot_and_logs(static_run):
         assert (run_dir / name).exists(), name
     m = json.loads((run_dir / "metrics.json").read_text())
     assert [g["name"] for g in m["generators"]] == [f"G{i}" for i in range(30, 40)]
-    # ros.priority fifo (the default): the chain's scheduling is on record, the recorder's normal
-    prio = json.loads((run_dir / "run.json").read_text())["cpu_priority"]
+    # ros.priority fifo (the default): the chain's scheduling is on record, the attacker's
+    # below it (off the chain), the recorder's normal
+    info = json.loads((run_dir / "run.json").read_text())
+    prio = info["cpu_priority"]
     assert prio["recorder"] == "normal"
     assert set(prio) == {"recorder", "grid_sim", "observer", "defender", "cms_ocpp_bridge", "attacker"}
-    assert len({prio[r] for r in prio if r != "recorder"}) == 1
-    assert prio["grid_sim"] in ("SCHED_FIFO 10", "normal")
+    assert len({prio[r] for r in ("grid_sim", "observer", "defender", "cms_ocpp_bridge")}) == 1
+    assert (prio["grid_sim"], prio["attacker"]) in (("SCHED_FIFO 10", "SCHED_FIFO 5"),
+                                                    ("normal", "normal"))
+    # ros.cpu_latency_us 0 (the default): held for the run where permitted, and on record
+    lat = info["cpu_latency"]
+    assert lat["requested_us"] == 0
+    assert lat.get("effective_us") == 0 or "not_held" in lat, lat
     assert m["ev"]["peak_mw"] > 0 and m["ev"]["energy_mwh"] > 0
     bag = Bag(run_dir / "bag")
     for topic in contract.TOPICS:

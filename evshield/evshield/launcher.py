@@ -89,33 +89,6 @@ def describe_returncode(rc: int | None) -> str:
     return f"exited with status {rc}"
 
 
-@dataclasses.dataclass
-class NodeSpec:
-    """How to start one node process.
-
-    Attributes
-    ----------
-    name : str          label used in messages and the log file name
-    argv : list of str  full command line
-    ros_node : str      the ROS node name it creates (for graph checks)
-    priority : str      CPU scheduling of the process, one of :data:`PRIORITIES`
-    start : str         how it starts, one of :data:`STARTS`
-    """
-
-    name: str
-    argv: list[str]
-    ros_node: str = ""
-    priority: str = "normal"
-    start: str = "exec"
-
-
-STARTS = ("fork", "exec")
-"""How a node process starts.  ``fork``: a fork of the launcher's fork server, which has
-imported what every node imports (:mod:`evshield.forkserver`; only for
-``python -m evshield.noderun ...`` command lines, and where the server cannot fork, from
-scratch); ``exec``: a new interpreter from scratch."""
-
-
 PRIORITIES = ("fifo", "normal")
 """CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at :data:`FIFO_PRIORITY` for
 the run: the process starts with the normal policy (its imports, the plant's ANDES set-up and
@@ -128,31 +101,132 @@ threads at once when it wakes up, which is what each hop of the lock-step chain 
 (``bench/bench_profile.py``).  ``normal``: unchanged."""
 
 FIFO_PRIORITY = 10
-"""``SCHED_FIFO`` priority of ``fifo`` processes: low among real-time priorities (1-99), so
-the kernel's own real-time threads come first; the kernel's real-time throttling (95 % of
-each second by default) still leaves every core to normal processes for a while each second."""
+"""``SCHED_FIFO`` priority of ``fifo`` processes (:attr:`NodeSpec.rt_priority`'s default): low
+among real-time priorities (1-99), so the kernel's own real-time threads come first; the
+kernel's real-time throttling (95 % of each second by default) still leaves every core to
+normal processes for a while each second."""
+
+OFF_CHAIN_FIFO_PRIORITY = 5
+"""``SCHED_FIFO`` priority of a ``fifo`` process whose answer the plant needs in the frame but
+that is not on the control chain (the attacker): below the chain, so its callbacks never
+hold a chain node's wake-up back, and above every normal process."""
 
 
-def _set_fifo(tid: int) -> None:
-    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+@dataclasses.dataclass
+class NodeSpec:
+    """How to start one node process.
+
+    Attributes
+    ----------
+    name : str          label used in messages and the log file name
+    argv : list of str  full command line
+    ros_node : str      the ROS node name it creates (for graph checks)
+    priority : str      CPU scheduling of the process, one of :data:`PRIORITIES`
+    rt_priority : int   its ``SCHED_FIFO`` priority when ``priority`` is ``fifo``
+    start : str         how it starts, one of :data:`STARTS`
+    """
+
+    name: str
+    argv: list[str]
+    ros_node: str = ""
+    priority: str = "normal"
+    rt_priority: int = FIFO_PRIORITY
+    start: str = "exec"
 
 
-def _child_setup(priority: str) -> None:  # pragma: no cover - runs in the child before exec
+STARTS = ("fork", "exec")
+"""How a node process starts.  ``fork``: a fork of the launcher's fork server, which has
+imported what every node imports (:mod:`evshield.forkserver`; only for
+``python -m evshield.noderun ...`` command lines, and where the server cannot fork, from
+scratch); ``exec``: a new interpreter from scratch."""
+
+
+def _set_fifo(tid: int, rt_priority: int) -> None:
+    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt_priority))
+
+
+def _child_setup(rt_priority: int) -> None:  # pragma: no cover - runs in the child before exec
     """In the child before ``exec`` (or in a node forked by :mod:`evshield.forkserver`, where the
     parent is the server): SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
     a killed launcher leaves no nodes behind and the recorder closes its bag cleanly), and
-    ``fifo`` (a node restarted while the run goes on comes back at the run's priority; not
-    permitted: left as it is)."""
+    ``SCHED_FIFO`` at ``rt_priority`` unless it is 0 (a node restarted while the run goes on
+    comes back at the run's priority; not permitted: left as it is)."""
     try:
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
     except (OSError, AttributeError):
         pass
-    if priority == "fifo":
+    if rt_priority:
         try:
-            _set_fifo(0)
+            _set_fifo(0, rt_priority)
         except (OSError, AttributeError):
             pass
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+class CpuLatencyRequest:
+    """A limit on how long an idle CPU may take to wake up, held for a run (Linux's PM QoS
+    interface: the limit, a 32-bit count of microseconds written to :data:`CPU_LATENCY_DEVICE`,
+    holds while the file stays open; the kernel applies the lowest limit over all holders and
+    drops this one when the file is closed, also when the holder dies).
+
+    0 keeps idle cores in their polling state instead of halting them.  In a virtual machine a
+    halted vCPU leaves the guest, and waking it up takes an interrupt through the host: on this
+    project's 2-core VM a bare ``SCHED_FIFO`` process woke 0.05 ms late at the median without
+    the limit and 0.017 ms with it, and every hop of the realtime chain pays such a wake-up
+    (``bench/bench_latency.py``).  The cores then spin while idle.  Real-time test tools hold
+    the same limit while they measure (cyclictest's ``/dev/cpu_dma_latency`` = 0).
+
+    Parameters
+    ----------
+    limit_us : int      the limit, microseconds (>= 0)
+    device : str        the PM QoS file (default :data:`CPU_LATENCY_DEVICE`)
+    """
+
+    def __init__(self, limit_us: int, device: str = CPU_LATENCY_DEVICE):
+        if limit_us < 0:
+            raise ValueError(f"limit_us must be >= 0, got {limit_us}")
+        self.limit_us = int(limit_us)
+        self.device = device
+        self._fd: int | None = None
+
+    def hold(self) -> str:
+        """Ask for the limit: "" if it holds now, else why not (no such file, not permitted)."""
+        if self._fd is not None:
+            return ""
+        try:
+            fd = os.open(self.device, os.O_WRONLY | os.O_CLOEXEC)
+        except OSError as exc:
+            return f"cannot open {self.device}: {exc.strerror}"
+        try:
+            os.write(fd, self.limit_us.to_bytes(4, sys.byteorder, signed=True))
+        except OSError as exc:
+            os.close(fd)
+            return f"cannot write {self.device}: {exc.strerror}"
+        self._fd = fd
+        return ""
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def effective_us(self) -> int | None:
+        """The limit the kernel applies now (the lowest over all holders), microseconds; None
+        if the file cannot be read."""
+        try:
+            with open(self.device, "rb") as f:
+                raw = f.read(4)
+        except OSError:
+            return None
+        return int.from_bytes(raw, sys.byteorder, signed=True) if len(raw) == 4 else None
+
+    def release(self) -> None:
+        """Drop the limit (a no-op if it is not held)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class NodeProcess:
@@ -171,9 +245,9 @@ class NodeProcess:
         it starts at its ``fifo`` priority: the run is under way)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_path, "ab" if append else "wb")
-        priority = self.spec.priority if append else "normal"
+        rt = self.spec.rt_priority if append and self.spec.priority == "fifo" else 0
         if self.spec.start == "fork":
-            why = self._fork(priority)
+            why = self._fork(rt)
             if why is None:
                 log.close()
                 return
@@ -184,14 +258,14 @@ class NodeProcess:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=self.env, start_new_session=True,
-                preexec_fn=((lambda: _child_setup(priority))
+                preexec_fn=((lambda: _child_setup(rt))
                             if sys.platform.startswith("linux") else None))
         except OSError as exc:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
         finally:
             log.close()
 
-    def _fork(self, priority: str) -> str | None:
+    def _fork(self, rt_priority: int) -> str | None:
         """Fork the node from the fork server: None if it was forked, else why not ("" for a
         command line no server forks: not ``python -m evshield.noderun``, or no fork here)."""
         tail = forkserver.noderun_module(self.spec.argv)
@@ -199,7 +273,7 @@ class NodeProcess:
         if server is None:
             return ""
         try:
-            self.proc = server.spawn(tail, self.env, str(self.log_path), priority)
+            self.proc = server.spawn(tail, self.env, str(self.log_path), rt_priority)
         except forkserver.ForkServerError as exc:
             return str(exc)
         return None
@@ -219,8 +293,8 @@ class NodeProcess:
         return self.proc.poll() if self.proc else None
 
     def raise_priority(self) -> None:
-        """Give every thread of the live process its spec's ``fifo`` priority (a no-op for
-        ``normal``, and where not permitted)."""
+        """Give every thread of the live process ``SCHED_FIFO`` at its spec's ``rt_priority``
+        (a no-op for ``normal``, and where not permitted)."""
         if self.spec.priority != "fifo" or not self.alive():
             return
         try:
@@ -229,7 +303,7 @@ class NodeProcess:
             tids = [self.proc.pid]
         for tid in tids:
             try:
-                _set_fifo(tid)
+                _set_fifo(tid, self.spec.rt_priority)
             except ProcessLookupError:        # a thread that has just ended
                 continue
             except (OSError, AttributeError):  # not permitted: the process stays normal

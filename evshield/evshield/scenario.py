@@ -243,7 +243,12 @@ FIELDS: tuple[Field, ...] = (
     Field("ros.priority", "fifo", _choice(*PRIORITIES),
           "CPU scheduling of the control chain's processes (the five nodes, the charging "
           "stations): fifo = SCHED_FIFO 10 where permitted (root or CAP_SYS_NICE; run.json "
-          "records what each got), normal = unchanged; the recorder always runs normal"),
+          "records what each got), the attacker, off the chain, SCHED_FIFO 5; normal = "
+          "unchanged; the recorder always runs normal"),
+    Field("ros.cpu_latency_us", 0, _int(-1, 2_000_000_000),
+          "limit on the CPUs' wake-up latency held for the run (PM QoS, /dev/cpu_dma_latency), "
+          "us: 0 keeps idle cores polling instead of halting, so a node woken by a message runs "
+          "at once; -1 = the kernel's own; needs root (run.json records what the kernel applied)"),
     Field("ros.node_start", "fork", _choice(*STARTS),
           "how the run's processes start: fork = forks of one interpreter that has imported "
           "numpy, rclpy and the contract once (evshield.forkserver; started from scratch where "

@@ -41,7 +41,8 @@ import yaml
 from evshield_base import contract
 from . import install_tree
 from .fault_driver import SURVIVABLE, FaultDriver
-from .launcher import LaunchError, NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env
+from .launcher import (FIFO_PRIORITY, OFF_CHAIN_FIFO_PRIORITY, CpuLatencyRequest, LaunchError,
+                       NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env)
 from .scenario import Scenario
 
 #: role -> Python module whose ``main()`` runs the node.
@@ -58,6 +59,12 @@ START_ORDER = ("recorder",) + tuple(r for r in NODE_MODULES if r != "recorder")
 #: ROS node name of each role (params files are keyed ``/**`` so names are not needed there).
 ROS_NODE_NAMES = {**{v: v for v in contract.NODE_NAMES.values()},
                   "recorder": "evshield_recorder"}
+
+#: ``SCHED_FIFO`` priority of a role under ``ros.priority: fifo`` other than :data:`FIFO_PRIORITY`:
+#: the attacker's answer is not on the control chain (the plant needs it by the frame's end),
+#: so the chain's wake-ups come first (bench/bench_rtf.py: graph wall / plant integration
+#: 1.78-1.87x -> 1.75-1.78x, README *Where a frame's time goes*)
+RT_PRIORITIES = {"attacker": OFF_CHAIN_FIFO_PRIORITY}
 
 SHUTDOWN_ORDER = ("grid_sim", "recorder")   # plant first, recorder last, the rest together
 #: The control room's roles: an open-loop run (``controller.open_loop``) starts none of them.
@@ -396,7 +403,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                 [python, "-m", "evshield.noderun", NODE_MODULES[role],
                  "--ros-args", "--params-file", str(pfile)])
         specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role],
-                              priority="normal" if role == "recorder" else sc["ros.priority"]))
+                              priority="normal" if role == "recorder" else sc["ros.priority"],
+                              rt_priority=RT_PRIORITIES.get(role, FIFO_PRIORITY)))
     if live_port is not None:               # the Foxglove view (evshield.live), logs/live.log
         from .live import live_node_spec
         specs.append(live_node_spec(live_port, python=python))
@@ -421,6 +429,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         extra = driver.restarts(role) + driver.forged_topics.count(topic.rsplit("/", 1)[-1])
         exclusive[topic] = (expected[topic][0] + extra, expected[topic][1])
     last_exclusive = 0.0
+    latency: CpuLatencyRequest | None = None
+    cpu_latency: dict | None = None           # what run.json says of it (None: not asked for)
     survivors_dead: dict[str, str] = {}      # role -> how it ended (the run went on)
     started = False
 
@@ -451,6 +461,11 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         prog.note(f"graph connected after {ready_s:.2f} s; starting")
         for node in group:
             node.raise_priority()
+        if sc["ros.cpu_latency_us"] >= 0:
+            latency = CpuLatencyRequest(sc["ros.cpu_latency_us"])
+            why = latency.hold()
+            cpu_latency = ({"requested_us": latency.limit_us, "effective_us": latency.effective_us()}
+                           if not why else {"requested_us": latency.limit_us, "not_held": why})
         graph.send("start")
         started = True
         t_start = time.monotonic()
@@ -517,6 +532,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
             pass
         cpu = cpu_seconds(group)
         priority = {n.name: n.applied_priority() for n in group if n.alive()}
+        if latency is not None:
+            latency.release()
         # a finished plant publishes nothing more: it stops with the others, the recorder last
         exits = group.shutdown(SHUTDOWN_ORDER if graph.state != "finished" else SHUTDOWN_ORDER[-1:])
         graph.close()
@@ -530,7 +547,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
         "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
-        "cpu_priority": priority, "node_start": {n.name: n.started_by for n in group},
+        "cpu_priority": priority, "cpu_latency": cpu_latency, "node_start": {n.name: n.started_by for n in group},
         "argv": {n.name: n.spec.argv for n in group},
         "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
         "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),

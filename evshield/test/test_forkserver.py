@@ -3,6 +3,7 @@ killed launcher takes its forked nodes with it."""
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import pytest
 
 from evshield import forkserver
 from offline_synthesis.grid import jit_available
-from evshield.launcher import NodeSpec, ProcessGroup
+from evshield.launcher import OFF_CHAIN_FIFO_PRIORITY, NodeSpec, ProcessGroup
 
 NODE = textwrap.dedent("""
     import json, os, sys, time
@@ -89,6 +90,32 @@ def test_signals_reach_a_forked_node_by_pid_and_its_status_says_so(tmp_path, nod
                             "suicide": "had already ended: killed by SIGKILL"}
 
 
+def test_a_node_forked_during_the_run_starts_at_its_rt_priority(tmp_path, node_env):
+    """A restart while the run goes on (``append``) is forked at its spec's SCHED_FIFO
+    priority, as an exec'd one is; the first start stays normal.  (The priority is set in the
+    child before the node's module runs, so it holds once the node speaks.)"""
+    if os.geteuid() != 0 and resource.getrlimit(resource.RLIMIT_RTPRIO)[0] < OFF_CHAIN_FIFO_PRIORITY:
+        pytest.skip("SCHED_FIFO is not permitted here")
+    node_env["FACTS"] = str(tmp_path / "facts.json")
+    g = ProcessGroup([NodeSpec("n", spec("n", "--sleep").argv, priority="fifo", start="fork",
+                               rt_priority=OFF_CHAIN_FIFO_PRIORITY)], tmp_path / "logs", node_env)
+    try:
+        for hellos, (append, want) in enumerate(((False, "normal"),
+                                                 (True, f"SCHED_FIFO {OFF_CHAIN_FIFO_PRIORITY}")), 1):
+            if append:
+                g["n"].signal(signal.SIGKILL)
+                assert g["n"].wait(30)
+            g["n"].start(append=append)
+            assert g["n"].started_by == "fork", g["n"].tail()
+            deadline = time.monotonic() + 30           # its main() runs after the set-up
+            while "\n".join(g["n"].tail()).count("hello") < hellos:     # the log goes on
+                assert time.monotonic() < deadline, g["n"].tail()
+                time.sleep(0.05)
+            assert g["n"].applied_priority() == want
+    finally:
+        g.shutdown(sigint_s=0.5, sigterm_s=0.5)
+
+
 def test_the_server_imports_its_second_stage_between_runs(tmp_path, node_env):
     node_env["FACTS"] = str(tmp_path / "facts.json")
     seen = []
@@ -126,7 +153,7 @@ def test_nodes_with_another_start_up_environment_get_their_own_server():
 LAUNCHER = textwrap.dedent("""
     import os, sys, time
     from pathlib import Path
-    from evshield.launcher import NodeSpec, ProcessGroup
+    from evshield.launcher import OFF_CHAIN_FIFO_PRIORITY, NodeSpec, ProcessGroup
     g = ProcessGroup([NodeSpec("n", [sys.executable, "-m", "evshield.noderun", "fs_node",
                                      "--sleep"], start="fork")],
                      Path(sys.argv[1]), dict(os.environ))

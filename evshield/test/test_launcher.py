@@ -8,8 +8,9 @@ import time
 
 import pytest
 
-from evshield.launcher import (FASTDDS_PROFILE, FIFO_PRIORITY, NodeSpec, ProcessGroup,
-                               ShmJanitor, describe_returncode, ros_env)
+from evshield.launcher import (FASTDDS_PROFILE, FIFO_PRIORITY, OFF_CHAIN_FIFO_PRIORITY,
+                               CpuLatencyRequest, NodeSpec, ProcessGroup, ShmJanitor,
+                               describe_returncode, ros_env)
 
 GRACEFUL = ("import signal, sys, time\n"
             "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
@@ -59,43 +60,74 @@ def _may_use_fifo() -> bool:
 
 def test_priority_is_raised_for_the_run_and_reported(tmp_path):
     """A 'fifo' process starts normal (its set-up shares the cores fairly); raise_priority
-    moves every thread it has to SCHED_FIFO (where permitted, else it stays normal and that is
-    what is reported), and a restart comes back at SCHED_FIFO from its exec; a 'normal' one
-    keeps the normal policy throughout."""
+    moves every thread it has to SCHED_FIFO at its spec's rt_priority (where permitted, else
+    it stays normal and that is what is reported), and a restart comes back at that priority
+    from its exec; a 'normal' one keeps the normal policy throughout."""
     prog = ("import threading, time\n"
             "threading.Thread(target=time.sleep, args=(3600,), daemon=True).start()\n"
             "print('up', flush=True)\n"
             "while True: time.sleep(0.01)\n")
     g = ProcessGroup([NodeSpec("chain", [sys.executable, "-c", prog], priority="fifo"),
+                      NodeSpec("off_chain", [sys.executable, "-c", prog], priority="fifo",
+                               rt_priority=OFF_CHAIN_FIFO_PRIORITY),
                       NodeSpec("other", [sys.executable, "-c", prog])],
                      tmp_path, dict(os.environ))
     fifo = _may_use_fifo()
-    want = f"SCHED_FIFO {FIFO_PRIORITY}" if fifo else "normal"
+    want = {"chain": f"SCHED_FIFO {FIFO_PRIORITY}" if fifo else "normal",
+            "off_chain": f"SCHED_FIFO {OFF_CHAIN_FIFO_PRIORITY}" if fifo else "normal",
+            "other": "normal"}
 
     def policies(node):
         tids = [int(t) for t in os.listdir(f"/proc/{node.pid}/task")]
         assert len(tids) >= 2                         # the main thread and the sleeper
-        return {os.sched_getscheduler(t) for t in tids}
+        return {(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in tids}
 
     g.start()
     try:
-        wait_for_line(g["chain"], "up")
-        wait_for_line(g["other"], "up")
-        assert g["chain"].applied_priority() == "normal"
+        for node in g:
+            wait_for_line(node, "up")
+            assert node.applied_priority() == "normal"
         for node in g:
             node.raise_priority()
-        assert g["chain"].applied_priority() == want
-        assert policies(g["chain"]) == {os.SCHED_FIFO if fifo else os.SCHED_OTHER}
-        assert g["other"].applied_priority() == "normal"
-        assert policies(g["other"]) == {os.SCHED_OTHER}
-        g["chain"].signal(signal.SIGKILL)             # a restart while the run goes on
-        assert g["chain"].wait(10)
-        g["chain"].start(append=True)
-        wait_for_line(g["chain"], "up")
-        assert g["chain"].applied_priority() == want
+        assert {n.name: n.applied_priority() for n in g} == want
+        assert policies(g["chain"]) == ({(os.SCHED_FIFO, FIFO_PRIORITY)} if fifo
+                                        else {(os.SCHED_OTHER, 0)})
+        assert policies(g["off_chain"]) == ({(os.SCHED_FIFO, OFF_CHAIN_FIFO_PRIORITY)} if fifo
+                                            else {(os.SCHED_OTHER, 0)})
+        assert policies(g["other"]) == {(os.SCHED_OTHER, 0)}
+        for name in ("chain", "off_chain"):           # a restart while the run goes on
+            g[name].signal(signal.SIGKILL)
+            assert g[name].wait(10)
+            g[name].start(append=True)
+            wait_for_line(g[name], "up")
+            assert g[name].applied_priority() == want[name]
     finally:
         g.shutdown(sigint_s=0.5, sigterm_s=0.5)
     assert g["chain"].applied_priority() == ""      # not running: nothing to report
+
+
+def test_cpu_latency_limit_holds_until_released():
+    """The PM QoS limit applies while it is held (the kernel reports the lowest limit of all
+    holders, so 0 reads back as 0) and is gone when released."""
+    req = CpuLatencyRequest(0)
+    before = req.effective_us()
+    why = req.hold()
+    if why:
+        assert req.effective_us() == before and not req.held
+        pytest.skip(f"the CPU latency limit cannot be held here: {why}")
+    try:
+        assert req.held and req.effective_us() == 0
+        assert req.hold() == ""                       # holding twice is holding once
+    finally:
+        req.release()
+    assert not req.held
+    if before != 0:                                   # nobody else holds 0 at the same time
+        assert req.effective_us() != 0
+    req.release()                                     # releasing twice is harmless
+    with pytest.raises(ValueError):
+        CpuLatencyRequest(-1)
+    missing = CpuLatencyRequest(0, device="/nonexistent/cpu_dma_latency")
+    assert "cannot open" in missing.hold() and missing.effective_us() is None
 
 
 def test_dead_node_is_described_with_its_log(tmp_path):
