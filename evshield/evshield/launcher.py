@@ -90,8 +90,9 @@ def describe_returncode(rc: int | None) -> str:
 
 
 PRIORITIES = ("fifo", "normal")
-"""CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at :data:`FIFO_PRIORITY` for
-the run: the process starts with the normal policy (its imports, the plant's ANDES set-up and
+"""CPU scheduling of a node process.  ``fifo``: ``SCHED_FIFO`` at its spec's ``rt_priority``
+(:data:`FIFO_PRIORITY`, or :data:`OFF_CHAIN_FIFO_PRIORITY` for a process off the control chain)
+for the run: the process starts with the normal policy (its imports, the plant's ANDES set-up and
 the attack designs share the cores fairly with the recorder and the launcher, which a
 real-time start-up starved for seconds) and :meth:`NodeProcess.raise_priority` moves every
 thread it has (Fast DDS's receive threads, the executor) when the run starts.  That needs root
