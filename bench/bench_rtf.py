@@ -6,8 +6,11 @@ Goals (issue 14): graph wall <= 1.5x the plant-alone integration time of the sam
 run`` on the paper's attack 1 (800 MW static, buses 3, 4, 24, 29, t = 5 s) with the ANDES plant
 once per ``--priorities`` entry (default ``normal`` then ``fifo``: the reference from the same
 invocation), reads each launcher's ``run.json`` and prints the real-time factor, the plant's
-integration time (``plant_wall_s``: the plant stepping, the reference the graph is held to)
-and each node's CPU seconds (the machine has 2 cores: the sum over nodes bounds the speed).
+integration time (``plant_wall_s``: the plant stepping, the reference the graph is held to),
+the same spans' CPU time of the plant's thread (``plant_cpu_s``: unlike the wall time it does
+not grow when another thread takes the plant's core mid-step, so a scheduling change that
+only slows the plant's step cannot improve the second ratio) and each node's CPU seconds (the
+machine has 2 cores: the sum over nodes bounds the speed).
 
     python bench/bench_rtf.py [--plant andes|linear] [--duration 30] [--priorities normal,fifo]
                               [--domain-id 60] [--out DIR]
@@ -38,14 +41,16 @@ def main() -> int:
     print(f"\nplant {a.plant}, lock-step, {a.duration:g} s simulated (goals: >= {GOAL_RTF:g}x real "
           f"time, graph wall <= {GOAL_RATIO:g}x plant integration)")
     print(f"{'ros.priority':<13} {'wall s':>7} {'rtf':>6} {'plant s':>8} {'wall/plant':>10} "
-          f"{'missed':>6}  goals")
+          f"{'plant cpu s':>11} {'wall/cpu':>8} {'missed':>6}  goals")
     for prio, run_dir, info in rows:
         c = info.get("counters", {})
         plant = float(c.get("plant_wall_s", "nan"))
+        cpu = float(c.get("plant_cpu_s", "nan"))
         ratio = info["wall_s"] / plant
         met = info["rtf"] >= GOAL_RTF and ratio <= GOAL_RATIO
         print(f"{prio:<13} {info['wall_s']:7.2f} {info['rtf']:6.2f} {plant:8.2f} {ratio:10.2f} "
-              f"{c.get('missed_deadlines', '?'):>6}  {'met' if met else 'NOT met'}")
+              f"{cpu:11.2f} {info['wall_s'] / cpu:8.2f} {c.get('missed_deadlines', '?'):>6}  "
+              f"{'met' if met else 'NOT met'}")
     for prio, run_dir, info in rows:
         cpu = info.get("cpu_s", {})
         print(f"{prio}: CPU s per node (incl. start-up) " +

@@ -78,6 +78,9 @@ def test_run_folder_holds_bag_metrics_plot_and_logs(static_run):
     assert len({prio[r] for r in ("grid_sim", "observer", "defender", "cms_ocpp_bridge")}) == 1
     assert (prio["grid_sim"], prio["attacker"]) in (("SCHED_FIFO 10", "SCHED_FIFO 5"),
                                                     ("normal", "normal"))
+    # the plant's integration, wall and its thread's CPU time (no more than the wall)
+    c = info["counters"]
+    assert 0 < float(c["plant_cpu_s"]) <= float(c["plant_wall_s"]) + 0.002 < info["wall_s"]
     # ros.cpu_latency_us 0 (the default): held for the run where permitted, and on record
     lat = info["cpu_latency"]
     assert lat["requested_us"] == 0

@@ -144,6 +144,7 @@ class GridSimNode(Node):
         self._finished_at: float | None = None
         self._t_first = 0.0
         self._frame_wall_s = 0.0          # summed wall time per frame, for the overhead figure
+        self._frame_cpu_s = 0.0           # ... and this thread's CPU time over the same spans
         self.publish_status()
         clock = ru.steady_clock()
         poll = min(0.02, deadline_s / 5)
@@ -294,7 +295,7 @@ class GridSimNode(Node):
                     self.core.counters.missed_deadlines += 1
                 self.finish(self.end_note())
                 return
-            t0 = time.monotonic()
+            t0 = self._integration_start()
             try:
                 self.core.step(complete=complete)
             except ValueError as exc:       # the plant failed (e.g. ANDES did not converge)
@@ -304,7 +305,7 @@ class GridSimNode(Node):
                 self.get_logger().error(f"plant failed at t = {self.core.t_ns / ct.NS_PER_S:.3f} s: {exc}")
                 self._finished_at = time.monotonic()
                 return
-            self._frame_wall_s += time.monotonic() - t0
+            self._integration_end(t0)
             self._resends = 0
             self.publish_frame()
             if not self.realtime:
@@ -319,9 +320,20 @@ class GridSimNode(Node):
     def _finish_step(self) -> None:
         """The plant's rest of the step that made the frame (``GridSimCore.finish_step``);
         otherwise the next step does it first."""
-        t0 = time.monotonic()
+        t0 = self._integration_start()
         self.core.finish_step()
-        self._frame_wall_s += time.monotonic() - t0
+        self._integration_end(t0)
+
+    @staticmethod
+    def _integration_start() -> tuple[float, float]:
+        return time.monotonic(), time.thread_time()
+
+    def _integration_end(self, t0: tuple[float, float]) -> None:
+        """Add the plant's integration since ``t0`` (:meth:`_integration_start`): wall time
+        (``plant_wall_s``, which includes any time another thread held the core) and this
+        thread's CPU time (``plant_cpu_s``, which does not), s."""
+        self._frame_wall_s += time.monotonic() - t0[0]
+        self._frame_cpu_s += time.thread_time() - t0[1]
 
     def publish_frame(self) -> None:
         seq, t_ns, f_hz, stat = self.core.frame()
@@ -371,7 +383,8 @@ class GridSimNode(Node):
         c = self.core.counters
         wall = time.monotonic() - self._t_first if self.state != "waiting" else 0.0
         counters = dict(seq=self.core.seq, t_s=f"{self.core.t_ns / ct.NS_PER_S:.6f}",
-                        wall_s=f"{wall:.3f}", plant_wall_s=f"{self._frame_wall_s:.3f}", **vars(c))
+                        wall_s=f"{wall:.3f}", plant_wall_s=f"{self._frame_wall_s:.3f}",
+                        plant_cpu_s=f"{self._frame_cpu_s:.3f}", **vars(c))
         if note:
             counters["note"] = note
         if level is None:
