@@ -32,14 +32,13 @@ from pathlib import Path
 import numpy as np
 from _common import (add_priorities, attack1_scenario, machine_speed_ms, priority_list,
                      run_arguments, wakeup_latency_ms)
-from evshield.launcher import CpuLatencyRequest
+from evshield.launcher import NO_CPU_LATENCY_LIMIT_US, CpuLatencyRequest, cpu_latency_us
 from bench_profile import stages, traced_run
 
 GOAL_P99_MS = 2.0
 GOAL_MAX_MS = 5.0
 GOAL_MISSED = {"linear": 0.0, "andes": 0.005}     # share of the frames
 CHAIN = "control chain, PMU out -> applied in"
-NO_LIMIT_US = 2_000_000_000          # what /dev/cpu_dma_latency reads when nobody holds a limit
 
 
 def latency_list(text: str) -> list[int]:
@@ -59,7 +58,7 @@ def floor_ms(n_frames: int, limit_us: int) -> tuple[np.ndarray, str, str]:
     req = CpuLatencyRequest(limit_us) if limit_us >= 0 else None
     why = req.hold() if req else ""
     try:
-        applied = req.effective_us() if req else CpuLatencyRequest(0).effective_us()
+        applied = cpu_latency_us()
         late, got = wakeup_latency_ms(n_frames)
     finally:
         if req:
@@ -70,7 +69,7 @@ def floor_ms(n_frames: int, limit_us: int) -> tuple[np.ndarray, str, str]:
 def describe_limit(us: int | None) -> str:
     """A CPU latency limit as the table shows it: "0 us", "none" (the kernel's default, 2e9 us:
     no limit), "?" (unreadable)."""
-    return "?" if us is None else "none" if us >= NO_LIMIT_US else f"{us} us"
+    return "?" if us is None else "none" if us >= NO_CPU_LATENCY_LIMIT_US else f"{us} us"
 
 
 def main() -> int:

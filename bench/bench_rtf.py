@@ -45,11 +45,11 @@ def main() -> int:
     for prio, run_dir, info in rows:
         c = info.get("counters", {})
         plant = float(c.get("plant_wall_s", "nan"))
-        cpu = float(c.get("plant_cpu_s", "nan"))
+        plant_cpu = float(c.get("plant_cpu_s", "nan"))
         ratio = info["wall_s"] / plant
         met = info["rtf"] >= GOAL_RTF and ratio <= GOAL_RATIO
         print(f"{prio:<13} {info['wall_s']:7.2f} {info['rtf']:6.2f} {plant:8.2f} {ratio:10.2f} "
-              f"{cpu:11.2f} {info['wall_s'] / cpu:8.2f} {c.get('missed_deadlines', '?'):>6}  "
+              f"{plant_cpu:11.2f} {info['wall_s'] / plant_cpu:8.2f} {c.get('missed_deadlines', '?'):>6}  "
               f"{'met' if met else 'NOT met'}")
     for prio, run_dir, info in rows:
         cpu = info.get("cpu_s", {})

@@ -165,6 +165,19 @@ def _child_setup(rt_priority: int) -> None:  # pragma: no cover - runs in the ch
 
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+NO_CPU_LATENCY_LIMIT_US = 2_000_000_000
+"""What :data:`CPU_LATENCY_DEVICE` reads when nobody holds a limit (the kernel's default)."""
+
+
+def cpu_latency_us(device: str = CPU_LATENCY_DEVICE) -> int | None:
+    """The CPU latency limit the kernel applies now (the lowest over all holders of ``device``),
+    microseconds (:data:`NO_CPU_LATENCY_LIMIT_US`: none); None if the file cannot be read."""
+    try:
+        with open(device, "rb") as f:
+            raw = f.read(4)
+    except OSError:
+        return None
+    return int.from_bytes(raw, sys.byteorder, signed=True) if len(raw) == 4 else None
 
 
 class CpuLatencyRequest:
@@ -214,14 +227,8 @@ class CpuLatencyRequest:
         return self._fd is not None
 
     def effective_us(self) -> int | None:
-        """The limit the kernel applies now (the lowest over all holders), microseconds; None
-        if the file cannot be read."""
-        try:
-            with open(self.device, "rb") as f:
-                raw = f.read(4)
-        except OSError:
-            return None
-        return int.from_bytes(raw, sys.byteorder, signed=True) if len(raw) == 4 else None
+        """:func:`cpu_latency_us` of this request's device."""
+        return cpu_latency_us(self.device)
 
     def release(self) -> None:
         """Drop the limit (a no-op if it is not held)."""

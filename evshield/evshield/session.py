@@ -464,8 +464,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         if sc["ros.cpu_latency_us"] >= 0:
             latency = CpuLatencyRequest(sc["ros.cpu_latency_us"])
             why = latency.hold()
-            cpu_latency = ({"requested_us": latency.limit_us, "effective_us": latency.effective_us()}
-                           if not why else {"requested_us": latency.limit_us, "not_held": why})
+            cpu_latency = {"requested_us": latency.limit_us,
+                           **({"not_held": why} if why else {"effective_us": latency.effective_us()})}
         graph.send("start")
         started = True
         t_start = time.monotonic()
