@@ -67,6 +67,9 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     ap.add_argument("--node-start", choices=STARTS, default="fork",
                     help="ros.node_start of the run (default fork: nodes forked from the "
                          "launcher's fork server)")
+    ap.add_argument("--plant-cpu", type=lambda v: v if v in ("last", "none") else int(v),
+                    default="last", help="ros.plant_cpu of the run (default last: the plant on "
+                                         "the highest CPU; none: any; or a CPU number)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")
     return ap
 
@@ -74,10 +77,10 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
 def attack1_scenario(a: argparse.Namespace, name: str, mode: str, priority: str) -> dict:
     """The run benchmarks' scenario: the paper's attack 1 (800 MW static on the case's attack
     buses at t = 5 s) against the gain file, no unmitigated twin, from the options of
-    :func:`run_arguments` (plant, duration, ROS domain, gain file, node start)."""
+    :func:`run_arguments` (plant, duration, ROS domain, gain file, node start, plant CPU)."""
     return {"name": name, "duration_s": a.duration, "compare_no_mitigation": False,
             "ros": {"domain_id": a.domain_id, "mode": mode, "startup_timeout_s": 180.0,
-                    "priority": priority, "node_start": a.node_start},
+                    "priority": priority, "node_start": a.node_start, "plant_cpu": a.plant_cpu},
             "plant": {"type": a.plant, "model": str(LINEAR_MODEL)},
             "controller": {"gain_file": gain_file(a.gain_file)},
             "attack": {"type": "static", "start_s": 5.0, "magnitude_mw": 800.0}}

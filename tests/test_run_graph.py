@@ -4,6 +4,7 @@ the outputs of a run, and lock-step determinism."""
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -78,6 +79,11 @@ def test_run_folder_holds_bag_metrics_plot_and_logs(static_run):
     assert len({prio[r] for r in ("grid_sim", "observer", "defender", "cms_ocpp_bridge")}) == 1
     assert (prio["grid_sim"], prio["attacker"]) in (("SCHED_FIFO 10", "SCHED_FIFO 5"),
                                                     ("normal", "normal"))
+    # ros.plant_cpu last (the default): the plant on the highest CPU, every other node on all
+    mine = sorted(os.sched_getaffinity(0))
+    every = ",".join(map(str, mine))
+    assert info["cpu_affinity"] == {**{r: every for r in prio},
+                                    "grid_sim": str(mine[-1])}, info["cpu_affinity"]
     # the plant's integration, wall and its thread's CPU time (no more than the wall)
     c = info["counters"]
     assert 0 < float(c["plant_cpu_s"]) <= float(c["plant_wall_s"]) + 0.002 < info["wall_s"]

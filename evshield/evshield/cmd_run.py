@@ -60,11 +60,18 @@ def _overrides(args, sc: scn.Scenario) -> scn.Scenario:
 
 def preflight(sc: scn.Scenario) -> None:
     """Refuse, before any node starts or anything is written, a scenario whose attack the
-    attacker node could not build (e.g. a dynamic attack that cannot reach its region)."""
+    attacker node could not build (e.g. a dynamic attack that cannot reach its region), or
+    whose plant CPU this machine does not let the launcher use."""
     from attacker_node.core import PARAMS, AttackError, strategy_from_params
     from offline_synthesis.errors import EVShieldError
 
+    from .launcher import LaunchError, plant_cpus
     from .session import node_parameters
+
+    try:
+        plant_cpus(sc["ros.plant_cpu"])
+    except LaunchError as exc:
+        raise ValueError(str(exc)) from None
 
     if sc["ocpp.transport"] == "websocket" and sc["ocpp.pki_dir"]:
         from .ocpp_link import check_pki

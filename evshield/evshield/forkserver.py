@@ -14,7 +14,7 @@ line per request on its stdin, one JSON line per answer or event on its stdout::
 
     request  {"id": 3, "argv": ["observer_node.node", "--ros-args", ...], "env": {...},
               "log": "/run/logs/observer.log", "cwd": "/work", "rt_priority": 0,
-              "title": "python -m evshield.noderun observer_node.node --ros-args ..."}
+              "cpus": [], "title": "python -m evshield.noderun observer_node.node --ros-args ..."}
     answer   {"id": 3, "pid": 4711}          or  {"id": 3, "error": "why"}
     event    {"exit": 4711, "rc": -2}        (rc as subprocess gives it: -N for signal N)
 
@@ -131,9 +131,11 @@ class ForkServer:
     def pid(self) -> int:
         return self._proc.pid
 
-    def spawn(self, argv: list[str], env: dict, log_path: str, rt_priority: int) -> ForkedProcess:
+    def spawn(self, argv: list[str], env: dict, log_path: str, rt_priority: int,
+              cpus: tuple[int, ...] = ()) -> ForkedProcess:
         """Fork ``noderun argv`` with ``env`` in the launcher's working directory, output
-        appended to ``log_path``, at ``SCHED_FIFO`` ``rt_priority`` (0: the normal policy).
+        appended to ``log_path``, at ``SCHED_FIFO`` ``rt_priority`` (0: the normal policy), on
+        the CPUs ``cpus`` (empty: any).
 
         Raises
         ------
@@ -147,7 +149,7 @@ class ForkServer:
             rid = self._next_id
             title = " ".join([self._python, "-m", "evshield.noderun", *argv])
             line = json.dumps({"id": rid, "argv": argv, "env": env, "log": str(log_path),
-                               "cwd": os.getcwd(), "rt_priority": rt_priority,
+                               "cwd": os.getcwd(), "rt_priority": rt_priority, "cpus": list(cpus),
                                "title": title}).encode() + b"\n"
             try:
                 self._proc.stdin.write(line)
@@ -243,7 +245,7 @@ def _child(req: dict, server_pid: int) -> None:  # pragma: no cover - runs in th
     try:
         from .launcher import _child_setup
         os.setsid()
-        _child_setup(req.get("rt_priority", 0))     # PDEATHSIG and fifo, as for an exec
+        _child_setup(req.get("rt_priority", 0), tuple(req.get("cpus", ())))   # as for an exec
         if os.getppid() != server_pid:          # the server ended before the PDEATHSIG was set
             os._exit(1)
         signal.set_wakeup_fd(-1)

@@ -125,6 +125,8 @@ class NodeSpec:
     priority : str      CPU scheduling of the process, one of :data:`PRIORITIES`
     rt_priority : int   its ``SCHED_FIFO`` priority when ``priority`` is ``fifo``
     start : str         how it starts, one of :data:`STARTS`
+    cpus : tuple of int the CPUs every thread of the process runs on during the run
+                        (``()``: any; :meth:`NodeProcess.pin_cpus`)
     """
 
     name: str
@@ -133,6 +135,7 @@ class NodeSpec:
     priority: str = "normal"
     rt_priority: int = FIFO_PRIORITY
     start: str = "exec"
+    cpus: tuple[int, ...] = ()
 
 
 STARTS = ("fork", "exec")
@@ -146,12 +149,13 @@ def _set_fifo(tid: int, rt_priority: int) -> None:
     os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt_priority))
 
 
-def _child_setup(rt_priority: int) -> None:  # pragma: no cover - runs in the child before exec
+def _child_setup(rt_priority: int, cpus: tuple[int, ...] = ()) -> None:  # pragma: no cover - runs in the child before exec
     """In the child before ``exec`` (or in a node forked by :mod:`evshield.forkserver`, where the
     parent is the server): SIGTERM if the launcher dies (Linux PR_SET_PDEATHSIG, so
-    a killed launcher leaves no nodes behind and the recorder closes its bag cleanly), and
-    ``SCHED_FIFO`` at ``rt_priority`` unless it is 0 (a node restarted while the run goes on
-    comes back at the run's priority; not permitted: left as it is)."""
+    a killed launcher leaves no nodes behind and the recorder closes its bag cleanly),
+    ``SCHED_FIFO`` at ``rt_priority`` unless it is 0, and the CPUs ``cpus`` unless empty (a
+    node restarted while the run goes on comes back at the run's priority and CPUs; not
+    permitted: left as it is)."""
     try:
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
@@ -162,6 +166,33 @@ def _child_setup(rt_priority: int) -> None:  # pragma: no cover - runs in the ch
             _set_fifo(0, rt_priority)
         except (OSError, AttributeError):
             pass
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except (OSError, AttributeError):
+            pass
+
+
+def plant_cpus(choice: str | int, allowed: set[int] | None = None) -> tuple[int, ...]:
+    """The CPUs the plant process is pinned to for ``ros.plant_cpu`` = ``choice``: ``"last"``
+    the highest-numbered of the CPUs the launcher may use (``allowed``, default its own
+    affinity), none on a machine where it may use only one; ``"none"`` none; a number that
+    CPU.
+
+    Raises
+    ------
+    LaunchError
+        ``choice`` is a CPU the launcher may not use.
+    """
+    allowed = set(os.sched_getaffinity(0)) if allowed is None else set(allowed)
+    if choice == "none" or (choice == "last" and len(allowed) < 2):
+        return ()
+    if choice == "last":
+        return (max(allowed),)
+    if choice not in allowed:
+        raise LaunchError(f"ros.plant_cpu: CPU {choice} is not one this process may run on "
+                          f"({', '.join(map(str, sorted(allowed)))})")
+    return (int(choice),)
 
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
@@ -254,8 +285,9 @@ class NodeProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_path, "ab" if append else "wb")
         rt = self.spec.rt_priority if append and self.spec.priority == "fifo" else 0
+        cpus = self.spec.cpus if append else ()
         if self.spec.start == "fork":
-            why = self._fork(rt)
+            why = self._fork(rt, cpus)
             if why is None:
                 log.close()
                 return
@@ -266,14 +298,14 @@ class NodeProcess:
             self.proc = subprocess.Popen(
                 self.spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=self.env, start_new_session=True,
-                preexec_fn=((lambda: _child_setup(rt))
+                preexec_fn=((lambda: _child_setup(rt, cpus))
                             if sys.platform.startswith("linux") else None))
         except OSError as exc:
             raise LaunchError(f"cannot start {self.name}: {exc}") from exc
         finally:
             log.close()
 
-    def _fork(self, rt_priority: int) -> str | None:
+    def _fork(self, rt_priority: int, cpus: tuple[int, ...]) -> str | None:
         """Fork the node from the fork server: None if it was forked, else why not ("" for a
         command line no server forks: not ``python -m evshield.noderun``, or no fork here)."""
         tail = forkserver.noderun_module(self.spec.argv)
@@ -281,7 +313,7 @@ class NodeProcess:
         if server is None:
             return ""
         try:
-            self.proc = server.spawn(tail, self.env, str(self.log_path), rt_priority)
+            self.proc = server.spawn(tail, self.env, str(self.log_path), rt_priority, cpus)
         except forkserver.ForkServerError as exc:
             return str(exc)
         return None
@@ -316,6 +348,34 @@ class NodeProcess:
                 continue
             except (OSError, AttributeError):  # not permitted: the process stays normal
                 return
+
+    def pin_cpus(self) -> None:
+        """Keep every thread of the live process on its spec's ``cpus`` (a no-op without them,
+        and where not permitted).  Done when the run starts, like :meth:`raise_priority`: the
+        start-up keeps every core."""
+        if not self.spec.cpus or not self.alive():
+            return
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{self.proc.pid}/task")]
+        except OSError:
+            tids = [self.proc.pid]
+        for tid in tids:
+            try:
+                os.sched_setaffinity(tid, self.spec.cpus)
+            except ProcessLookupError:        # a thread that has just ended
+                continue
+            except OSError:                   # not permitted: left as it is
+                return
+
+    def applied_cpus(self) -> str:
+        """The CPUs the live process's main thread may run on, as a list (``"1"``, ``"0,1"``;
+        "" if it is not running)."""
+        if not self.alive():
+            return ""
+        try:
+            return ",".join(map(str, sorted(os.sched_getaffinity(self.proc.pid))))
+        except OSError:
+            return ""
 
     def applied_priority(self) -> str:
         """The scheduling the live process runs with: ``"SCHED_FIFO 10"``, ``"normal"``

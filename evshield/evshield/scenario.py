@@ -133,6 +133,14 @@ def _int(lo: int, hi: int):
     return check
 
 
+def _plant_cpu(key: str, v: Any):
+    if v in ("last", "none"):
+        return v
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 4096:
+        raise ScenarioError(f"{key}: expected 'last', 'none' or a CPU number, got {v!r}")
+    return int(v)
+
+
 def _bool(key: str, v: Any):
     if not isinstance(v, bool):
         raise ScenarioError(f"{key}: expected true or false, got {v!r}")
@@ -249,6 +257,10 @@ FIELDS: tuple[Field, ...] = (
           "limit on the CPUs' wake-up latency held for the run (PM QoS, /dev/cpu_dma_latency), "
           "us: 0 keeps idle cores polling instead of halting, so a node woken by a message runs "
           "at once; -1 = the kernel's own; needs root (run.json records what the kernel applied)"),
+    Field("ros.plant_cpu", "last", _plant_cpu,
+          "the CPU every thread of the plant (grid_sim) runs on during the run: 'last' = the "
+          "highest-numbered CPU the launcher may use (none on a machine with one), 'none' = "
+          "any, or a CPU number; the other nodes may use every CPU (run.json: cpu_affinity)"),
     Field("ros.node_start", "fork", _choice(*STARTS),
           "how the run's processes start: fork = forks of one interpreter that has imported "
           "numpy, rclpy and the contract once (evshield.forkserver; started from scratch where "

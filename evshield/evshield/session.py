@@ -42,7 +42,7 @@ from evshield_base import contract
 from . import install_tree
 from .fault_driver import SURVIVABLE, FaultDriver
 from .launcher import (FIFO_PRIORITY, OFF_CHAIN_FIFO_PRIORITY, CpuLatencyRequest, LaunchError,
-                       NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, ros_env)
+                       NodeSpec, ProcessGroup, ShmJanitor, describe_returncode, plant_cpus, ros_env)
 from .scenario import Scenario
 
 #: role -> Python module whose ``main()`` runs the node.
@@ -394,6 +394,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
     if from_install is not None:
         env = install_tree.install_env(from_install, env)
     specs = []
+    pinned = plant_cpus(sc["ros.plant_cpu"])
     if sc["ocpp.transport"] == "websocket":           # CA, port, stations (evcs_sim processes)
         from . import ocpp_link
         specs += ocpp_link.prepare(sc, run_dir, params["cms_ocpp_bridge"], python=python)
@@ -404,7 +405,8 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
                  "--ros-args", "--params-file", str(pfile)])
         specs.append(NodeSpec(role, argv, ros_node=ROS_NODE_NAMES[role],
                               priority="normal" if role == "recorder" else sc["ros.priority"],
-                              rt_priority=RT_PRIORITIES.get(role, FIFO_PRIORITY)))
+                              rt_priority=RT_PRIORITIES.get(role, FIFO_PRIORITY),
+                              cpus=pinned if role == "grid_sim" else ()))
     if live_port is not None:               # the Foxglove view (evshield.live), logs/live.log
         from .live import live_node_spec
         specs.append(live_node_spec(live_port, python=python))
@@ -461,6 +463,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         prog.note(f"graph connected after {ready_s:.2f} s; starting")
         for node in group:
             node.raise_priority()
+            node.pin_cpus()
         if sc["ros.cpu_latency_us"] >= 0:
             latency = CpuLatencyRequest(sc["ros.cpu_latency_us"])
             why = latency.hold()
@@ -532,6 +535,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
             pass
         cpu = cpu_seconds(group)
         priority = {n.name: n.applied_priority() for n in group if n.alive()}
+        affinity = {n.name: n.applied_cpus() for n in group if n.alive()}
         if latency is not None:
             latency.release()
         # a finished plant publishes nothing more: it stops with the others, the recorder last
@@ -547,7 +551,7 @@ def run_once(sc: Scenario, run_dir: Path, *, label: str = "run", defender_enable
         "label": label, "ok": outcome.ok, "error": error, "wall_s": wall,
         "sim_s": outcome.sim_s, "rtf": outcome.rtf, "ready_s": ready_s, "state": graph.state,
         "counters": graph.counters, "exits": exits, "pids": pids, "cpu_s": cpu,
-        "cpu_priority": priority, "cpu_latency": cpu_latency, "node_start": {n.name: n.started_by for n in group},
+        "cpu_priority": priority, "cpu_affinity": affinity, "cpu_latency": cpu_latency, "node_start": {n.name: n.started_by for n in group},
         "argv": {n.name: n.spec.argv for n in group},
         "from_install": str(Path(from_install).resolve()) if from_install is not None else None,
         "faults": driver.records(), "ended_on_purpose": sorted(driver.on_purpose),

@@ -31,12 +31,13 @@ CASES = [
      "faults.inject[0].percent: 500 is outside [0.0, 100.0]"),
     ("s.yaml", "faults: {inject: [{kind: sync_loss, generators: [G99], from_s: 1}]}",
      "no generator 'G99'"),
+    ("s.yaml", "ros: {plant_cpu: 4095}", "ros.plant_cpu: CPU 4095 is not one this process may run on"),
 ]
 
 
 @pytest.mark.parametrize("name,text,message", CASES,
                          ids=["missing", "yaml", "key", "domain", "model", "unreachable-attack",
-                              "fault-key", "fault-generator"])
+                              "fault-key", "fault-generator", "plant-cpu"])
 def test_run_bad_scenario(tmp_path, name, text, message):
     if text is not None:
         (tmp_path / name).write_text(text)

@@ -116,6 +116,32 @@ def test_a_node_forked_during_the_run_starts_at_its_rt_priority(tmp_path, node_e
         g.shutdown(sigint_s=0.5, sigterm_s=0.5)
 
 
+def test_a_node_forked_during_the_run_starts_on_its_cpus(tmp_path, node_env):
+    """A restart while the run goes on is forked on its spec's CPUs, as an exec'd one is; the
+    first start keeps every CPU (pinned when the run starts, by ``pin_cpus``)."""
+    mine = os.sched_getaffinity(0)
+    if len(mine) < 2:
+        pytest.skip("one CPU: nothing to pin to")
+    cpu = max(mine)
+    node_env["FACTS"] = str(tmp_path / "facts.json")
+    g = ProcessGroup([NodeSpec("n", spec("n", "--sleep").argv, start="fork", cpus=(cpu,))],
+                     tmp_path / "logs", node_env)
+    try:
+        for hellos, (append, want) in enumerate(((False, mine), (True, {cpu})), 1):
+            if append:
+                g["n"].signal(signal.SIGKILL)
+                assert g["n"].wait(30)
+            g["n"].start(append=append)
+            assert g["n"].started_by == "fork", g["n"].tail()
+            deadline = time.monotonic() + 30
+            while "\n".join(g["n"].tail()).count("hello") < hellos:
+                assert time.monotonic() < deadline, g["n"].tail()
+                time.sleep(0.05)
+            assert os.sched_getaffinity(g["n"].pid) == set(want)
+    finally:
+        g.shutdown(sigint_s=0.5, sigterm_s=0.5)
+
+
 def test_the_server_imports_its_second_stage_between_runs(tmp_path, node_env):
     node_env["FACTS"] = str(tmp_path / "facts.json")
     seen = []

@@ -9,8 +9,8 @@ import time
 import pytest
 
 from evshield.launcher import (FASTDDS_PROFILE, FIFO_PRIORITY, OFF_CHAIN_FIFO_PRIORITY,
-                               CpuLatencyRequest, NodeSpec, ProcessGroup, ShmJanitor,
-                               describe_returncode, ros_env)
+                               CpuLatencyRequest, LaunchError, NodeSpec, ProcessGroup, ShmJanitor,
+                               describe_returncode, plant_cpus, ros_env)
 
 GRACEFUL = ("import signal, sys, time\n"
             "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
@@ -104,6 +104,55 @@ def test_priority_is_raised_for_the_run_and_reported(tmp_path):
     finally:
         g.shutdown(sigint_s=0.5, sigterm_s=0.5)
     assert g["chain"].applied_priority() == ""      # not running: nothing to report
+
+
+def test_plant_cpu_choices():
+    """``ros.plant_cpu``: 'last' is the highest CPU the launcher may use (none with one CPU),
+    'none' is none, a number is that CPU if the launcher may use it, else a launch error."""
+    assert plant_cpus("last", {0, 1}) == (1,) and plant_cpus("last", {2, 5, 3}) == (5,)
+    assert plant_cpus("last", {0}) == () and plant_cpus("none", {0, 1}) == ()
+    assert plant_cpus(0, {0, 1}) == (0,)
+    with pytest.raises(LaunchError, match="CPU 4 is not one this process may run on"):
+        plant_cpus(4, {0, 1})
+
+
+def test_pinned_process_keeps_every_thread_on_its_cpus(tmp_path):
+    """pin_cpus moves every thread of a process with ``cpus`` onto them when the run starts
+    (its start-up keeps every CPU), a restart during the run comes back on them, and a
+    process without ``cpus`` keeps the launcher's."""
+    mine = os.sched_getaffinity(0)
+    if len(mine) < 2:
+        pytest.skip("one CPU: nothing to pin to")
+    cpu = max(mine)
+    prog = ("import threading, time\n"
+            "threading.Thread(target=time.sleep, args=(3600,), daemon=True).start()\n"
+            "print('up', flush=True)\n"
+            "while True: time.sleep(0.01)\n")
+    g = ProcessGroup([NodeSpec("plant", [sys.executable, "-c", prog], cpus=(cpu,)),
+                      NodeSpec("other", [sys.executable, "-c", prog])], tmp_path, dict(os.environ))
+
+    def affinities(node):
+        return {frozenset(os.sched_getaffinity(int(t))) for t in os.listdir(f"/proc/{node.pid}/task")}
+
+    g.start()
+    try:
+        for node in g:
+            wait_for_line(node, "up")
+        assert affinities(g["plant"]) == {frozenset(mine)}         # not yet: the start-up
+        for node in g:
+            node.pin_cpus()
+        assert affinities(g["plant"]) == {frozenset({cpu})}
+        assert affinities(g["other"]) == {frozenset(mine)}
+        assert g["plant"].applied_cpus() == str(cpu)
+        assert g["other"].applied_cpus() == ",".join(map(str, sorted(mine)))
+        g["plant"].signal(signal.SIGKILL)
+        assert g["plant"].wait(10)
+        g["plant"].start(append=True)
+        wait_for_line(g["plant"], "up")
+        assert affinities(g["plant"]) == {frozenset({cpu})}
+    finally:
+        g.shutdown(sigint_s=0.5, sigterm_s=0.5)
+    assert g["plant"].applied_cpus() == ""
 
 
 def test_cpu_latency_limit_holds_until_released():

@@ -50,6 +50,8 @@ BAD = [
     ({"ros": {"domain_id": 300}}, r"ros.domain_id: must be in 0..101, got 300"),
     ({"ros": {"domain_id": 4.5}}, r"ros.domain_id: expected an integer"),
     ({"ros": {"mode": "lock-step"}}, r"ros.mode: expected one of lockstep, realtime.*did you mean 'lockstep'"),
+    ({"ros": {"plant_cpu": "first"}}, r"ros.plant_cpu: expected 'last', 'none' or a CPU number, got 'first'"),
+    ({"ros": {"plant_cpu": -1}}, r"ros.plant_cpu: expected 'last', 'none' or a CPU number, got -1"),
     ({"plant": {"type": "andes2"}}, r"plant.type: expected one of linear, andes"),
     ({"attack": {"buses": [3, 5]}}, r"attack.buses: bus 5 is not a load bus"),
     ({"attack": {"buses": [3, 3]}}, r"attack.buses: a bus is listed twice"),
