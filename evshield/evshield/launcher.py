@@ -26,7 +26,7 @@ import sys
 import time
 from collections import deque
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 from . import forkserver
 
@@ -335,25 +335,20 @@ class NodeProcess:
     def raise_priority(self) -> None:
         """Give every thread of the live process ``SCHED_FIFO`` at its spec's ``rt_priority``
         (a no-op for ``normal``, and where not permitted)."""
-        if self.spec.priority != "fifo" or not self.alive():
-            return
-        try:
-            tids = [int(t) for t in os.listdir(f"/proc/{self.proc.pid}/task")]
-        except OSError:
-            tids = [self.proc.pid]
-        for tid in tids:
-            try:
-                _set_fifo(tid, self.spec.rt_priority)
-            except ProcessLookupError:        # a thread that has just ended
-                continue
-            except (OSError, AttributeError):  # not permitted: the process stays normal
-                return
+        if self.spec.priority == "fifo":
+            self._each_thread(lambda tid: _set_fifo(tid, self.spec.rt_priority))
 
     def pin_cpus(self) -> None:
         """Keep every thread of the live process on its spec's ``cpus`` (a no-op without them,
         and where not permitted).  Done when the run starts, like :meth:`raise_priority`: the
         start-up keeps every core."""
-        if not self.spec.cpus or not self.alive():
+        if self.spec.cpus:
+            self._each_thread(lambda tid: os.sched_setaffinity(tid, self.spec.cpus))
+
+    def _each_thread(self, apply: Callable[[int], None]) -> None:
+        """``apply(tid)`` to every thread of the live process; stops where not permitted (the
+        process is left as it is)."""
+        if not self.alive():
             return
         try:
             tids = [int(t) for t in os.listdir(f"/proc/{self.proc.pid}/task")]
@@ -361,10 +356,10 @@ class NodeProcess:
             tids = [self.proc.pid]
         for tid in tids:
             try:
-                os.sched_setaffinity(tid, self.spec.cpus)
+                apply(tid)
             except ProcessLookupError:        # a thread that has just ended
                 continue
-            except OSError:                   # not permitted: left as it is
+            except (OSError, AttributeError):  # not permitted
                 return
 
     def applied_cpus(self) -> str:
