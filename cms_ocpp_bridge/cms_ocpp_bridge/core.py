@@ -376,15 +376,20 @@ class CmsResult:
     ----------
     applied : (2 n_ev,) ndarray    what the EVs apply, MW / Mvar, ``u`` order
     delay_s : (2 n_ev,) ndarray    per-channel delay after the frame stamp, s
-    payloads : list of dict        the OCPP requests of this frame (reused objects in template mode)
+    payloads : list of dict        the OCPP requests of this frame (reused objects in template
+                                   mode; empty until :meth:`CmsBridge.send_requests` sent them)
     validity_s : (2 n_ev,) ndarray per-channel validity after the effect time, s (<= 0: a held
                                    set-point re-sent without refreshing it)
+    cluster_p_w, cluster_q_var : (n_clusters,) ndarray or None
+                                   the clusters' set-points the requests carry, W / var
     """
 
     applied: np.ndarray
     delay_s: np.ndarray
     payloads: list
     validity_s: np.ndarray | None = None
+    cluster_p_w: np.ndarray | None = None
+    cluster_q_var: np.ndarray | None = None
 
 
 class CmsBridge:
@@ -412,6 +417,7 @@ class CmsBridge:
         limit_w = config.capacity_p_mw[self.cluster_bus] * self._share * 1e6
         self._limit_w = limit_w
         self._limit_var = config.capacity_q_mvar[self.cluster_bus] * self._share * 1e6
+        self._baseline_w = config.baseline_p_mw[self.cluster_bus] * self._share * 1e6
         self.builder = OcppRequestBuilder(limit_w, config.ocpp_mode, config.validate_every)
         self._factor = self._draw_factor()
         self._cap = np.empty(2 * n)                      # channel limits in u order
@@ -470,8 +476,11 @@ class CmsBridge:
             u = clipped
         return u
 
-    def process(self, u: np.ndarray) -> CmsResult:
+    def process(self, u: np.ndarray, send: bool = True) -> CmsResult:
         """Handle one defender command ``u`` (2 n_ev,) MW / Mvar.
+
+        ``send`` False leaves the OCPP requests to :meth:`send_requests` (the node sends them
+        after publishing the applied set-points, which do not depend on them: off the chain).
 
         Raises
         ------
@@ -485,11 +494,6 @@ class CmsBridge:
         dp_w = u[0::2][self.cluster_bus] * self._share * 1e6
         q_var = u[1::2][self.cluster_bus] * self._share * 1e6
         dp_w, q_var = self.quantizer.quantize(dp_w, q_var, self._limit_w, self._limit_var)
-        p_w = c.baseline_p_mw[self.cluster_bus] * self._share * 1e6 + dp_w
-        payloads = self.builder.build(p_w, q_var)
-        if payloads:
-            self.sink.send(payloads)
-            self.counters.requests += len(payloads)
         # clusters -> bus: what the EVs apply (deviation from the operating point)
         n = c.n_ev
         realized = np.empty(2 * n)
@@ -498,7 +502,18 @@ class CmsBridge:
         if c.uncertainty_per_frame and c.uncertainty > 0:
             self._factor = self._draw_factor()
         applied = realized * self._factor
-        return CmsResult(applied=applied, delay_s=self._draw_delay(), payloads=payloads)
+        res = CmsResult(applied=applied, delay_s=self._draw_delay(), payloads=[],
+                        cluster_p_w=self._baseline_w + dp_w, cluster_q_var=q_var)
+        if send:
+            self.send_requests(res)
+        return res
+
+    def send_requests(self, res: CmsResult) -> None:
+        """Build and send the OCPP requests of a :meth:`process` result (``res.payloads``)."""
+        res.payloads = self.builder.build(res.cluster_p_w, res.cluster_q_var)
+        if res.payloads:
+            self.sink.send(res.payloads)
+            self.counters.requests += len(res.payloads)
 
 
 class SetpointKeeper:
@@ -526,8 +541,9 @@ class SetpointKeeper:
         self._frames_seen = 0                      # PMU frames seen
         self._cmd_at = 0                           # ... when the newest command came
 
-    def on_command(self, seq: int, stamp_ns: int, u: np.ndarray) -> CmsResult | None:
-        """The defender's command for frame ``seq``: processed unless old or already answered.
+    def on_command(self, seq: int, stamp_ns: int, u: np.ndarray, send: bool = True) -> CmsResult | None:
+        """The defender's command for frame ``seq``: processed unless old or already answered
+        (``send``: :meth:`CmsBridge.process`'s).
 
         Raises
         ------
@@ -536,7 +552,7 @@ class SetpointKeeper:
         """
         if not self.take_command(seq):
             return None
-        res = self.bridge.process(u)
+        res = self.bridge.process(u, send)
         res.validity_s = np.full(res.applied.shape, self.validity_ns / NS_PER_S)
         return self.commit(stamp_ns, res)
 

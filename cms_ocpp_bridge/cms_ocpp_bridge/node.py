@@ -160,8 +160,10 @@ class CmsBridgeNode(Node):
                         self.csms.submit(cmd.seq, cmd.stamp_ns, *self.session.payloads(
                             cmd.seq, cmd.stamp_ns, cmd.values, self.csms.connected_mask()))
                     return                          # answered by round_callback
-                res = self.keeper.on_command(cmd.seq, cmd.stamp_ns, cmd.values)
+                res = self.keeper.on_command(cmd.seq, cmd.stamp_ns, cmd.values, send=False)
                 self._send(cmd.seq, cmd.stamp_ns, res)
+                if res is not None:                 # after the applied set-points went out
+                    self.core.send_requests(res)
         except (ct.ContractError, CmsError) as exc:
             self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
 

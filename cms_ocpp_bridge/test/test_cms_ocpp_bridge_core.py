@@ -1,5 +1,7 @@
 """Unit tests of cms_ocpp_bridge.core (no ROS): splitting, OCPP 2.1 payloads, delay, uncertainty."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,23 @@ def test_split_over_clusters_and_signed_setpoints():
     assert periods[0]["dischargeLimit"] == -25e6 and periods[0]["limit"] == 25e6
     np.testing.assert_allclose(res.applied, u)       # no uncertainty, identity quantizer
     np.testing.assert_array_equal(res.delay_s, 0.0)
+
+
+def test_requests_sent_after_the_result_are_the_same():
+    """``process(u, send=False)`` gives the applied set-points with no request sent yet;
+    ``send_requests`` then sends what ``process(u)`` sends, and the bridge's random draws
+    (uncertainty, delays) are the same either way."""
+    kw = dict(uncertainty=0.1, delay_mode="gaussian", baseline_p_mw=np.array([3.0, -1.0]), seed=7)
+    now, later = make(**kw), make(**kw)
+    for u in (np.array([-20.0, 4.0, 8.0, -2.0]), np.array([30.0, -1.0, -8.0, 5.0])):
+        a = now.process(u)
+        payloads = [dict(p, chargingProfile=copy.deepcopy(p["chargingProfile"])) for p in a.payloads]
+        b = later.process(u, send=False)
+        assert b.payloads == [] and later.counters.requests == now.counters.requests - len(payloads)
+        np.testing.assert_array_equal(b.applied, a.applied)
+        np.testing.assert_array_equal(b.delay_s, a.delay_s)
+        later.send_requests(b)
+        assert b.payloads == payloads and later.counters.requests == now.counters.requests
 
 
 def test_payloads_validate_against_the_ocpp21_schema():
