@@ -22,7 +22,7 @@ for _p in PACKAGES:          # the benchmark reads bags with evshield itself
     if str(REPO / _p) not in sys.path:
         sys.path.append(str(REPO / _p))
 
-from evshield.launcher import PRIORITIES, STARTS, ros_env  # noqa: E402, F401 - after the path set-up above; ros_env is for the benches
+from evshield.launcher import PLANT_CPU_CHOICES, PRIORITIES, STARTS, ros_env  # noqa: E402, F401 - after the path set-up above; ros_env is for the benches
 
 
 def env() -> dict:
@@ -67,7 +67,7 @@ def run_arguments(doc: str, plant: str, duration_s: float, domain_id: int) -> ar
     ap.add_argument("--node-start", choices=STARTS, default="fork",
                     help="ros.node_start of the run (default fork: nodes forked from the "
                          "launcher's fork server)")
-    ap.add_argument("--plant-cpu", type=lambda v: v if v in ("last", "none") else int(v),
+    ap.add_argument("--plant-cpu", type=lambda v: v if v in PLANT_CPU_CHOICES else int(v),
                     default="last", help="ros.plant_cpu of the run (default last: the plant on "
                                          "the highest CPU; none: any; or a CPU number)")
     ap.add_argument("--out", help="keep the run here (default: a temporary folder)")

@@ -173,6 +173,10 @@ def _child_setup(rt_priority: int, cpus: tuple[int, ...] = ()) -> None:  # pragm
             pass
 
 
+PLANT_CPU_CHOICES = ("last", "none")
+"""The named values of ``ros.plant_cpu`` (:func:`plant_cpus`); any other is a CPU number."""
+
+
 def plant_cpus(choice: str | int, allowed: set[int] | None = None) -> tuple[int, ...]:
     """The CPUs the plant process is pinned to for ``ros.plant_cpu`` = ``choice``: ``"last"``
     the highest-numbered of the CPUs the launcher may use (``allowed``, default its own

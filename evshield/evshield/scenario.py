@@ -86,7 +86,7 @@ from typing import Any, Callable
 
 import yaml
 
-from .launcher import PRIORITIES, STARTS
+from .launcher import PLANT_CPU_CHOICES, PRIORITIES, STARTS
 
 
 class ScenarioError(ValueError):
@@ -134,10 +134,11 @@ def _int(lo: int, hi: int):
 
 
 def _plant_cpu(key: str, v: Any):
-    if v in ("last", "none"):
+    if v in PLANT_CPU_CHOICES:
         return v
     if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 4096:
-        raise ScenarioError(f"{key}: expected 'last', 'none' or a CPU number, got {v!r}")
+        names = ", ".join(f"'{c}'" for c in PLANT_CPU_CHOICES)
+        raise ScenarioError(f"{key}: expected {names} or a CPU number, got {v!r}")
     return int(v)
 
 
